@@ -49,6 +49,7 @@ nav:
       - Reports: api/benchmark_report.md
       - Error maps: api/benchmark_visualize.md
       - Convergence: api/benchmark_convergence.md
+      - Speed and memory: api/speed.md
 theme:
   name: material
   features:
