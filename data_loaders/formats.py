@@ -748,12 +748,33 @@ def write_occlusion_mask(path: PathLike, nonocc: Any, known: Any = None) -> None
 # --------------------------------------------------------------------------------------------- images
 
 
+def _png_is_16bit_colour(path: PathLike) -> bool:
+    # IHDR: 8-byte signature, chunk length and type, width, height, then bit depth and colour type.
+    with open(path, "rb") as f:
+        head = f.read(26)
+    return len(head) == 26 and head[12:16] == b"IHDR" and head[24] == 16 and head[25] in (2, 4, 6)
+
+
+def _read_png16_colour(path: PathLike) -> Tensor:
+    import cv2
+
+    raw = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.dtype != np.uint16 or raw.ndim != 3 or raw.shape[2] not in (2, 3, 4):
+        got = "nothing" if raw is None else f"{raw.dtype} array of shape {raw.shape}"
+        raise FormatError(f"{Path(path)}: not a readable 16-bit colour PNG (OpenCV decoded {got})")
+    # gray + alpha: gray repeated; BGR(A): reversed to RGB, alpha dropped
+    rgb = np.repeat(raw[:, :, :1], 3, axis=2) if raw.shape[2] == 2 else raw[:, :, 2::-1]
+    arr = rgb.astype(np.float32) / 65535.0
+    return torch.from_numpy(np.ascontiguousarray(arr.transpose(2, 0, 1)))
+
+
 def read_image(path: PathLike) -> Tensor:
     """Read an image file as a float32 RGB tensor in ``[0, 1]``.
 
     8-bit files are divided by 255, 16-bit grayscale files by 65535; grayscale (ETH3D) is repeated
     to three channels; palette, alpha and other modes are converted to RGB by Pillow (the alpha
-    channel is dropped). Pillow reads 16-bit-per-channel colour PNGs as 8-bit RGB.
+    channel is dropped). 16-bit-per-channel colour PNGs (which Pillow would cut to their high bytes)
+    are decoded with OpenCV and divided by 65535, so no bit is lost.
 
     Args:
         path: an image file Pillow can read (PNG, JPEG, PPM, WebP, ...).
@@ -777,6 +798,8 @@ def read_image(path: PathLike) -> Tensor:
                 [[0., 1.]]])
     """
     img = _load_pil(path)
+    if img.format == "PNG" and _png_is_16bit_colour(path):
+        return _read_png16_colour(path)
     if img.mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
         raw = np.asarray(img).astype(np.int64)
         if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:

@@ -3,6 +3,7 @@ from __future__ import annotations
 import struct
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 import cv2
@@ -400,6 +401,34 @@ def test_read_image_16bit_and_alpha(tmp_path: Path) -> None:
     rgba = np.array([[[10, 20, 30, 0]]], np.uint8)
     Image.fromarray(rgba, mode="RGBA").save(tmp_path / "a.png")
     torch.testing.assert_close(read_image(tmp_path / "a.png")[:, 0, 0], torch.tensor([10, 20, 30]) / 255.0)
+
+
+def _png16(samples: np.ndarray, colour_type: int) -> bytes:
+    """A minimal 16-bit PNG (no filtering) of ``samples`` ``(H, W, C)``, written by hand."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    h, w = samples.shape[:2]
+    rows = b"".join(b"\0" + samples[i].astype(">u2").tobytes() for i in range(h))
+    ihdr = struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("channels", [2, 3, 4])
+def test_read_image_16bit_colour_keeps_every_bit(tmp_path: Path, channels: int) -> None:
+    # Pillow alone would return the high bytes (65535 -> 255, 1000 -> 3); every 16-bit value must survive.
+    rng = np.random.default_rng(0)
+    raw = rng.integers(0, 65536, size=(5, 7, channels), dtype=np.uint16)
+    raw[0, 0, 0] = 1000
+    path = tmp_path / "c16.png"
+    if channels == 2:  # OpenCV does not write gray + alpha: build the PNG by hand (colour type 4)
+        path.write_bytes(_png16(raw, colour_type=4))
+    else:
+        assert cv2.imwrite(str(path), raw)
+    rgb = np.repeat(raw[:, :, :1], 3, axis=2) if channels == 2 else raw[:, :, 2::-1]
+    expected = torch.from_numpy(rgb.transpose(2, 0, 1).astype(np.float32) / 65535.0)
+    torch.testing.assert_close(read_image(path), expected, rtol=0, atol=0)
 
 
 def test_write_image_round_trip(tmp_path: Path) -> None:
