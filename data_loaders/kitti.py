@@ -6,10 +6,16 @@ truth that are visible in both views), so that ``valid & nonocc`` is KITTI's "No
 reference frames ``*_10.png`` are pairs with ground truth; the ``*_11.png`` frames (the next time
 step, used for optical flow) are ignored. The ``testing`` split has no ground truth: its samples
 have ``disparity = 0`` and ``valid`` all false. ``ndisp`` is 0 (KITTI states no bound).
+
+The official devkit scores "Noc" against the ``disp_noc`` values and "All" against ``disp_occ``; in the
+published data the two maps hold the same values wherever ``disp_noc`` is valid, so one disparity map
+(``disp_occ``) serves both regions. A pair of files that disagree on those pixels is reported with a
+``UserWarning`` naming the files and the number of pixels (the sample still uses ``disp_occ``).
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,7 +78,15 @@ class _KittiBase(StereoDataset):
         if frame.disp_occ is None or frame.disp_noc is None:
             return make_sample(left, right, self.meta(frame.name), source=frame.left)
         disp, valid = read_kitti_disparity(frame.disp_occ)
-        _, noc_valid = read_kitti_disparity(frame.disp_noc)
+        noc_disp, noc_valid = read_kitti_disparity(frame.disp_noc)
+        differ = int(((noc_disp != disp) & noc_valid & valid).sum())
+        if differ:
+            warnings.warn(
+                f"{frame.disp_noc} and {frame.disp_occ} disagree on {differ} non-occluded pixels; "
+                f"the sample's disparity is the disp_occ map's, so Noc metrics use its values",
+                UserWarning,
+                stacklevel=2,
+            )
         extras: dict[str, torch.Tensor] = {}
         if frame.obj_map is not None:
             extras["obj_map"] = as_map(read_kitti_obj_map(frame.obj_map))

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -92,3 +93,24 @@ def test_transform_and_index(fake_layout) -> None:
         ds[3]
     assert "frames=3" in repr(ds)
     assert np.isfinite(ds[0].disparity.numpy()).all()
+
+
+@pytest.mark.parametrize("kind", ["kitti2012", "kitti2015"])
+def test_disagreeing_noc_and_occ_maps_are_reported(fake_layout, kind: str) -> None:
+    from data_loaders.formats import read_kitti_disparity, write_kitti_disparity
+
+    layout = fake_layout(kind, num_frames=3)
+    ds = CLASSES[kind](layout.root)
+    noc_path = ds.frames[0].disp_noc
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the fake tree is consistent, like the published data
+        sample = ds[0]
+    disp, valid = read_kitti_disparity(noc_path)
+    rows, cols = np.nonzero(valid)
+    disp = disp.copy()
+    disp[rows[:2], cols[:2]] += 1.0
+    write_kitti_disparity(noc_path, disp, valid)
+    message = f"{noc_path} and {ds.frames[0].disp_occ} disagree on 2 non-occluded pixels"
+    with pytest.warns(UserWarning, match=re.escape(message)):
+        again = ds[0]
+    assert torch.equal(again.disparity, sample.disparity)  # still the disp_occ values
