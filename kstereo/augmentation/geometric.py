@@ -16,7 +16,7 @@ Convention:
       ``round(x'), round(y')`` and keeps its value times $f_x$ exactly; nothing is
       interpolated, and where several land on one pixel the last in raster order wins
       (RAFT-Stereo's ``resize_sparse_flow_map``, except that it maps ``x * f`` without the half-pixel
-      shift and drops row and column 0).
+      shift and drops row and column 0); the masks of a moved point (``nonocc``, ``obj_map``) move with it.
     - Crops are integer and exact. A left pixel whose match ``x - d`` leaves the cropped right
       image is no longer non-occluded (``nonocc`` false).
     - Horizontal flip mirrors both views **and swaps them**: the new left is the mirrored old right
@@ -94,6 +94,12 @@ def resize_mask(mask: Tensor, size: tuple[int, int]) -> Tensor:
 
 
 def _resize_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor]:
+    out, has, _ = _scatter_sparse(disparity, valid, size)
+    return out, has
+
+
+def _scatter_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor, Tensor]:
+    # Also returns, per output pixel, the flat index of the input pixel that landed there (-1: none).
     b, _, h, w = disparity.shape
     h2, w2 = size
     fx, fy = w2 / w, h2 / h
@@ -109,7 +115,28 @@ def _resize_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> t
     has = winner >= 0
     values = disparity.reshape(-1)[winner.clamp_min(0)] * fx
     out = torch.where(has, values, torch.zeros_like(values))
-    return out.view(b, 1, h2, w2), has.view(b, 1, h2, w2)
+    return out.view(b, 1, h2, w2), has.view(b, 1, h2, w2), winner
+
+
+def _follow_scatter(mask: Tensor, winner: Tensor, size: tuple[int, int]) -> Tensor:
+    """Resample a map the way `_scatter_sparse` moved the valid pixels.
+
+    Where a valid pixel landed, the map's value at that pixel's source; elsewhere nearest neighbour.
+    """
+    b, k = mask.shape[:2]
+    h2, w2 = size
+    near = resize_mask(mask, size)
+    flat = mask.transpose(0, 1).reshape(k, -1)
+    moved = flat[:, winner.clamp_min(0)].view(k, b, h2, w2).transpose(0, 1)
+    return torch.where((winner >= 0).view(b, 1, h2, w2), moved, near)
+
+
+def _check_resize_inputs(disparity: Tensor, valid: Tensor) -> None:
+    if disparity.ndim != 4 or disparity.shape[1] != 1 or valid.shape != disparity.shape:
+        raise ValueError(
+            "resize_disparity: expected disparity and valid of one shape (B, 1, H, W), "
+            f"got {tuple(disparity.shape)} and {tuple(valid.shape)}"
+        )
 
 
 def resize_disparity(
@@ -138,11 +165,7 @@ def resize_disparity(
         >>> out.tolist(), ok.tolist()
         ([[[[2.0, 4.0]]]], [[[[True, True]]]])
     """
-    if disparity.ndim != 4 or disparity.shape[1] != 1 or valid.shape != disparity.shape:
-        raise ValueError(
-            "resize_disparity: expected disparity and valid of one shape (B, 1, H, W), "
-            f"got {tuple(disparity.shape)} and {tuple(valid.shape)}"
-        )
+    _check_resize_inputs(disparity, valid)
     size = (int(size[0]), int(size[1]))
     if tuple(disparity.shape[-2:]) == size:
         return disparity, valid
@@ -170,7 +193,10 @@ def resize_stereo(sample: StereoSample, size: tuple[int, int], *, sparse: bool =
 
     Images bilinear, disparities with `resize_disparity` (values times ``W' / W``), masks and
     unknown extras with `resize_mask`. ``extras["disparity_right"]`` is resized as a
-    disparity with ``extras["valid_right"]`` (default: ``disparity_right > 0``).
+    disparity with ``extras["valid_right"]`` (default: ``disparity_right > 0``). With ``sparse=True``
+    the masks follow the scattered ground truth: at an output pixel that received a valid point,
+    ``nonocc`` and the left-view extras (e.g. ``obj_map``) take that point's own values
+    (``nonocc_right`` those of the right-view point), and nearest neighbour elsewhere.
 
     Args:
         sample: a batched sample.
@@ -193,22 +219,45 @@ def resize_stereo(sample: StereoSample, size: tuple[int, int], *, sparse: bool =
     def image(x: Tensor) -> Tensor:
         return resize(x, size, interpolation="bilinear", align_corners=False)
 
-    disparity, valid = resize_disparity(sample.disparity, sample.valid, size, sparse=sparse)
     extras: dict[str, Tensor] = {}
-    if "disparity_right" in sample.extras:
-        d_r, v_r = resize_disparity(sample.extras["disparity_right"], _right_valid(sample), size, sparse=sparse)
-        extras["disparity_right"] = d_r
-        if "valid_right" in sample.extras:
-            extras["valid_right"] = v_r
-    for key, value in sample.extras.items():
-        if key not in extras:
-            extras[key] = resize_mask(value, size)
+    if not sparse:
+        disparity, valid = resize_disparity(sample.disparity, sample.valid, size)
+        if "disparity_right" in sample.extras:
+            d_r, v_r = resize_disparity(sample.extras["disparity_right"], _right_valid(sample), size)
+            extras["disparity_right"] = d_r
+            if "valid_right" in sample.extras:
+                extras["valid_right"] = v_r
+        for key, value in sample.extras.items():
+            if key not in extras:
+                extras[key] = resize_mask(value, size)
+        nonocc = resize_mask(sample.nonocc, size)
+    else:
+        # Sparse: the masks of a moved ground-truth point move with it (the region a point counts in,
+        # "noc" or a KITTI obj_map label, stays its own); pixels without ground truth take nearest.
+        _check_resize_inputs(sample.disparity, sample.valid)
+        disparity, valid, winner = _scatter_sparse(sample.disparity, sample.valid, size)
+        nonocc = _follow_scatter(sample.nonocc, winner, size)
+        winner_right = None
+        if "disparity_right" in sample.extras:
+            d_r, v_r, winner_right = _scatter_sparse(sample.extras["disparity_right"], _right_valid(sample), size)
+            extras["disparity_right"] = d_r
+            if "valid_right" in sample.extras:
+                extras["valid_right"] = v_r
+        for key, value in sample.extras.items():
+            if key in extras:
+                continue
+            if key == "nonocc_right" and winner_right is not None:
+                extras[key] = _follow_scatter(value, winner_right, size)
+            elif key.endswith("_right"):
+                extras[key] = resize_mask(value, size)
+            else:
+                extras[key] = _follow_scatter(value, winner, size)
     return sample._replace(
         left=image(sample.left),
         right=image(sample.right),
         disparity=disparity,
         valid=valid,
-        nonocc=resize_mask(sample.nonocc, size),
+        nonocc=nonocc,
         extras={k: extras[k] for k in sample.extras},
     )
 

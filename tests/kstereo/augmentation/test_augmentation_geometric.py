@@ -119,6 +119,35 @@ def test_sparse_resize_matches_scatter_reference_exactly(size):
     assert not (out == 999.0 * size[1] / 40).any() and (out[~ok] == 0).all()
 
 
+@pytest.mark.parametrize("size", [(13, 17), (37, 71)])
+def test_sparse_resize_moves_masks_with_their_points(size):
+    # Each valid output pixel's nonocc and obj_map are those of the point that landed there (the
+    # last in raster order), found by an independent loop; nearest neighbour would mix in others.
+    g = torch.Generator().manual_seed(3)
+    h, w = 24, 40
+    valid = torch.rand(1, 1, h, w, generator=g) < 0.5
+    d = torch.rand(1, 1, h, w, generator=g) * 30 * valid
+    nonocc = torch.rand(1, 1, h, w, generator=g) < 0.5
+    obj = torch.rand(1, 1, h, w, generator=g) < 0.5
+    s = StereoSample.create(torch.rand(1, 3, h, w), torch.rand(1, 3, h, w), d, valid, nonocc, extras={"obj_map": obj})
+    out = resize_stereo(s, size, sparse=True)
+    fx, fy = size[1] / w, size[0] / h
+    src = {}
+    for y in range(h):
+        for x in range(w):
+            if valid[0, 0, y, x]:
+                x2, y2 = int(np.round((x + 0.5) * fx - 0.5)), int(np.round((y + 0.5) * fy - 0.5))
+                if 0 <= x2 < size[1] and 0 <= y2 < size[0]:
+                    src[(y2, x2)] = (y, x)
+    assert int(out.valid.sum()) == len(src) > 20
+    for (y2, x2), (y, x) in src.items():
+        assert bool(out.nonocc[0, 0, y2, x2]) == bool(nonocc[0, 0, y, x])
+        assert bool(out.extras["obj_map"][0, 0, y2, x2]) == bool(obj[0, 0, y, x])
+    near = resize_mask(nonocc, size)
+    assert torch.equal(out.nonocc[~out.valid], near[~out.valid])
+    assert out.nonocc.dtype == torch.bool and out.extras["obj_map"].dtype == torch.bool
+
+
 def test_sparse_resize_keeps_every_value_when_upscaling():
     g = torch.Generator().manual_seed(1)
     d = torch.rand(2, 1, 30, 50, generator=g) * 80
