@@ -164,14 +164,32 @@ def _operands(f_left: Tensor, f_right: Tensor, pad: int) -> tuple[Tensor, Tensor
     return a, b
 
 
+def _operand_views(f_left: Tensor, f_right: Tensor) -> tuple[Tensor, Tensor]:
+    """Matmul operands as views of the features (no copy in float32/64): ``(B, H, W1, D)``, ``(B, H, D, W2)``.
+
+    Both are valid GEMM operands in either memory format (one of their two inner strides is 1).
+    """
+    return _at_least_float32(f_left).permute(0, 2, 3, 1), _at_least_float32(f_right).permute(0, 2, 1, 3)
+
+
 def _padded_levels(
-    a: Tensor, b: Tensor, levels: int, pad: int, width: int, buffers: list[Tensor] | None = None
+    a: Tensor,
+    b: Tensor,
+    levels: int,
+    pad: int,
+    width: int,
+    buffers: list[Tensor] | None = None,
+    *,
+    scale: float | None = None,
+    scratch: Tensor | None = None,
 ) -> tuple[list[Tensor], list[int]]:
     """Correlation levels flattened to ``(pixels, columns)``, each with ``pad`` zero columns on both sides.
 
-    ``a``, ``b`` from `_operands` (a slice of rows of them for a chunk); ``width`` is the unpadded right width.
-    ``buffers`` (from an earlier call with as many rows or more) are reused: their padding columns are zero
-    already. Returns the padded levels and the unpadded widths.
+    ``a``, ``b`` from `_operands` (a slice of rows of them for a chunk), or, with ``scale = 1 / sqrt(D)``,
+    from `_operand_views`: then level 0 is ``scale · a b`` computed into ``scratch`` (``(rows, width)`` or
+    more rows) and written into the padded level. ``width`` is the unpadded right width. ``buffers`` (from
+    an earlier call with as many rows or more) are reused: their padding columns are zero already.
+    Returns the padded levels and the unpadded widths.
     """
     bsz, h, w1, _ = a.shape
     rows = bsz * h * w1
@@ -181,17 +199,28 @@ def _padded_levels(
     if (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)) or torch.compiler.is_compiling():
         # out-of-place: differentiable and traceable
         with torch.autocast(a.device.type, enabled=False):  # correlation stays in (at least) float32 under AMP
-            levels_out = [torch.matmul(a, b).reshape(rows, -1)]
+            level0 = torch.matmul(a, b)
+        if scale is not None:
+            level0 = F.pad(level0 * scale, (pad, pad))
+        levels_out = [level0.reshape(rows, -1)]
         for i in range(1, levels):
             src, w = levels_out[-1][:, pad : pad + widths[i - 1]], widths[i]
             levels_out.append(F.pad((src[:, 0 : 2 * w : 2] + src[:, 1 : 2 * w : 2]) * 0.5, (pad, pad)))
         return levels_out, widths
     if buffers is None or buffers[0].shape[0] < rows:
-        buffers = [a.new_empty(rows, width + 2 * pad)]
+        first = a.new_empty if scale is None else a.new_zeros  # with scale, nothing writes the padding
+        buffers = [first(rows, width + 2 * pad)]
         buffers += [a.new_zeros(rows, w + 2 * pad) for w in widths[1:]]
     out = [buf[:rows] for buf in buffers]
     with torch.autocast(a.device.type, enabled=False):
-        torch.matmul(a, b, out=out[0].view(bsz, h, w1, -1))
+        if scale is None:
+            torch.matmul(a, b, out=out[0].view(bsz, h, w1, -1))
+        else:
+            if scratch is None or scratch.shape[0] < rows or scratch.shape[1] != width:
+                scratch = a.new_empty(rows, width)
+            product = scratch[:rows]
+            torch.matmul(a, b, out=product.view(bsz, h, w1, width))
+            torch.mul(product, scale, out=out[0][:, pad : pad + width])
     for i in range(1, levels):
         _pool_into(out[i - 1][:, pad : pad + widths[i - 1]], out[i][:, pad : pad + widths[i]])
     return out, widths
@@ -287,10 +316,10 @@ class LightCorrelationPyramid1D(CorrelationLookup):
     """Memory-light correlation lookup: the same values as `CorrelationPyramid1D`, no volume.
 
     Each call builds the all-pairs volume and its pyramid for ``rows_per_chunk`` rows at a time,
-    samples it, and drops it: between calls it keeps only the two matmul operands (the features
-    transposed, and the right ones zero-padded: about twice the features' memory), and its temporaries
-    are bounded by the chunk (about 4 M floats by default, reused from chunk to chunk), whatever the
-    image height. The price is that every lookup recomputes the correlation (a matmul over the chunk,
+    samples it, and drops it: between calls it keeps only views of the two feature maps (no copy for
+    float32/float64 features, in either memory format), and its temporaries are bounded by the chunk
+    (about 4 M floats by default, reused from chunk to chunk) plus the output, whatever the image
+    height. The price is that every lookup recomputes the correlation (a matmul over the chunk,
     ``2 D W_1 (W_2 + 4r + 4)`` FLOP per row).
 
     Args:
@@ -322,7 +351,8 @@ class LightCorrelationPyramid1D(CorrelationLookup):
             raise ValueError(f"rows_per_chunk must be positive, got {rows_per_chunk}")
         self.levels, self.radius = levels, radius
         self._pad = 2 * radius + 2
-        self._a, self._b = _operands(f_left, f_right, self._pad)
+        self._a, self._b = _operand_views(f_left, f_right)
+        self._scale = 1.0 / math.sqrt(f_left.shape[1])
         self._width = f_right.shape[-1]
         width = f_left.shape[-1] * (f_right.shape[-1] + 2 * self._pad)
         self.rows_per_chunk = rows_per_chunk or max(1, _CHUNK_ELEMENTS // max(width * f_left.shape[0], 1))
@@ -333,10 +363,21 @@ class LightCorrelationPyramid1D(CorrelationLookup):
         channels = self.levels * (2 * self.radius + 1)
         out = disparity.new_empty(b, h, w1, channels, dtype=self._a.dtype)
         buffers: list[Tensor] | None = None
+        differentiable = torch.is_grad_enabled() and (self._a.requires_grad or self._b.requires_grad)
+        scratch = None  # the matmul target of the in-place path, reused from chunk to chunk
+        if not (differentiable or torch.compiler.is_compiling()):
+            scratch = self._a.new_empty(b * min(h, self.rows_per_chunk) * w1, self._width)
         for r0 in range(0, h, self.rows_per_chunk):
             r1 = min(h, r0 + self.rows_per_chunk)
             levels, widths = _padded_levels(
-                self._a[:, r0:r1], self._b[:, r0:r1], self.levels, self._pad, self._width, buffers
+                self._a[:, r0:r1],
+                self._b[:, r0:r1],
+                self.levels,
+                self._pad,
+                self._width,
+                buffers,
+                scale=self._scale,
+                scratch=scratch,
             )
             buffers = levels
             d = disparity[:, :, r0:r1].to(self._a.dtype)

@@ -80,6 +80,26 @@ def test_light_equals_full_volume_with_chunking():
     assert torch.allclose(full, light, atol=1e-5)
 
 
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_light_keeps_no_copy_of_the_features(channels_last):
+    # Its memory between lookups is the features' own: it holds views, in either memory format, and
+    # its lookups (chunked, with reused buffers) still equal the volume's.
+    f_left, f_right = torch.randn(1, 16, 9, 37), torch.randn(1, 16, 9, 37)
+    if channels_last:
+        f_left, f_right = (f.contiguous(memory_format=torch.channels_last) for f in (f_left, f_right))
+    light = LightCorrelationPyramid1D(f_left, f_right, 4, 4, rows_per_chunk=2)
+    held = [v for v in vars(light).values() if isinstance(v, torch.Tensor)]
+    assert held and {t.untyped_storage().data_ptr() for t in held} <= {
+        f_left.untyped_storage().data_ptr(),
+        f_right.untyped_storage().data_ptr(),
+    }
+    d = 20 * torch.rand(1, 1, 9, 37)
+    with torch.inference_mode():
+        first, second = light(d), light(d + 1.5)
+    torch.testing.assert_close(first, CorrelationPyramid1D(f_left, f_right, 4, 4)(d), atol=1e-5, rtol=0)
+    torch.testing.assert_close(second, CorrelationPyramid1D(f_left, f_right, 4, 4)(d + 1.5), atol=1e-5, rtol=0)
+
+
 @pytest.mark.parametrize("implementation", ["volume", "light"])
 def test_gradcheck(implementation):
     f_left = torch.randn(1, 3, 2, 6, dtype=torch.float64, requires_grad=True)
