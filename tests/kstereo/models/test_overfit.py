@@ -26,7 +26,9 @@ def test_short_overfit_halves_the_epe(name):
     freeze_batch_norm(model)  # the paper's recipe: batch norm frozen, so eval == train behaviour
     optimizer = torch.optim.AdamW(model.parameters(), lr=5e-4)
     before = _epe(model, sample, iters=4)
-    for _ in range(60):
+    # 80 steps: at 60 the halving depended on the thread count (chaotic trajectories); measured over
+    # seeds 0-3 and 1 or 2 threads, after 80 steps the EPE is 0.15-0.35 of the start.
+    for _ in range(80):
         out = model(sample.left[None], sample.right[None], iters=4)
         loss = sequence_loss(out.sequence, sample.disparity[None], sample.valid[None])
         optimizer.zero_grad()
