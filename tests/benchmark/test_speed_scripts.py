@@ -42,3 +42,21 @@ def test_scaling_child_model_terms():
         scaling.main(["--threads", "2", "--clock", "cpu"])
     with pytest.raises(SystemExit):
         scaling.main(["--sizes", "12xab"])
+
+
+def test_winograd_probe_is_a_convolution_and_runs(capsys):
+    from benchmark.speed import winograd_probe
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 5, 6, 8, dtype=torch.float64, generator=g)
+    w = torch.randn(7, 5, 3, 3, dtype=torch.float64, generator=g)
+    b = torch.randn(7, dtype=torch.float64, generator=g)
+    y = winograd_probe.winograd_conv3x3(x, winograd_probe.winograd_filter(w), b)
+    torch.testing.assert_close(y, torch.nn.functional.conv2d(x, w, b, padding=1), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="expected an even height and width, got 5x8"):
+        winograd_probe.winograd_conv3x3(x[:, :, :5], winograd_probe.winograd_filter(w))
+    assert winograd_probe.main(["--shape", "1x8x8x12", "--out-channels", "4", "--threads", "1", "--runs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "Winograd F(2x2,3x3), eager" in out and "max relative error" in out
+    with pytest.raises(SystemExit):
+        winograd_probe.main(["--shape", "1x8x7x12"])
