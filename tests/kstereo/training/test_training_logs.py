@@ -64,16 +64,27 @@ def test_appends_across_sessions(tmp_path):
     assert [r["step"] for r in read_log(tmp_path / "log.jsonl")] == [1, 2]
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is not None, reason="tensorboard is installed here")
-def test_no_tensorboard_without_the_package(tmp_path):
+def test_no_tensorboard_without_the_package(tmp_path, monkeypatch):
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real_find_spec(name, *a)
+    )
     with TrainingLogger(tmp_path, total_steps=1, progress=False, tensorboard=True) as log:
         assert not log.has_tensorboard
     assert not (tmp_path / "tensorboard").exists()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is None, reason="tensorboard is not installed")
 def test_tensorboard_scalars(tmp_path):
+    pytest.importorskip("tensorboard", reason="tensorboard (in the dev extra) is not installed")
     with TrainingLogger(tmp_path, total_steps=1, progress=False, tensorboard=True) as log:
         assert log.has_tensorboard
         log.write({"kind": "train", "step": 1, "loss": 0.5, "note": "text"})
-    assert any((tmp_path / "tensorboard").iterdir())
+        log.write({"kind": "train", "step": 2, "loss": 0.25})
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    tags = events.Tags()["scalars"]
+    loss_tag = next(t for t in tags if t.endswith("loss"))
+    assert [(e.step, e.value) for e in events.Scalars(loss_tag)] == [(1, 0.5), (2, 0.25)]
+    assert not any("note" in t for t in tags)  # text fields are not scalars
