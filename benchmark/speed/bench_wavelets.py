@@ -5,6 +5,7 @@ Run as a script (the numbers in the docs come from it)::
     python -m benchmark.speed.bench_wavelets                      # 1x3x540x960 and 8x3x320x736
     python -m benchmark.speed.bench_wavelets --size 1x3x540x960 --rounds 100 --threads 2
     python -m benchmark.speed.bench_wavelets --threads 1 --clock cpu     # on a busy shared machine
+    python -m benchmark.speed.bench_wavelets --size 1x3x540x960 --compile  # adds torch.compile rows
 
 The implementations run **alternately** in every round (so that drift and noise from other
 processes hit all of them alike) on the same float32 input, each without autograd; the table gives
@@ -125,7 +126,16 @@ def _without_gemm(fn: Callable[..., Any], *args: Any) -> Any:
         torch.set_float32_matmul_precision(old)
 
 
-def _cases(x: torch.Tensor, levels: int, with_pywt: bool) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
+def _compiled(fn: Callable[..., Any], *args: Any) -> Callable[..., Any]:
+    # Compiled once here, outside the timed rounds (a C++ compiler is needed: inductor's CPU backend).
+    compiled = torch.compile(fn)
+    compiled(*args)
+    return compiled
+
+
+def _cases(
+    x: torch.Tensor, levels: int, with_pywt: bool, compile: bool = False
+) -> tuple[dict[str, Callable[[], Any]], dict[str, Any]]:
     x_np = x.numpy()
     ll, highs = dwt_pyramid(x, levels)
     size = tuple(x.shape[-2:])
@@ -134,6 +144,9 @@ def _cases(x: torch.Tensor, levels: int, with_pywt: bool) -> tuple[dict[str, Cal
         "kstereo, no GEMM": lambda: _without_gemm(dwt_pyramid, x, levels),
         "naive slicing": lambda: naive_dwt_pyramid(x, levels),
     }
+    if compile:
+        dwt_c = _compiled(dwt_pyramid, x, levels)
+        fns["kstereo, torch.compile"] = lambda: dwt_c(x, levels)
     if with_pywt:
         import pywt
 
@@ -143,6 +156,9 @@ def _cases(x: torch.Tensor, levels: int, with_pywt: bool) -> tuple[dict[str, Cal
         "kstereo, no GEMM": lambda: _without_gemm(idwt_pyramid, ll, highs, size),
         "naive interleaving": lambda: naive_idwt_pyramid(ll, highs, size),
     }
+    if compile:
+        idwt_c = _compiled(idwt_pyramid, ll, highs, size)
+        inverse["kstereo, torch.compile"] = lambda: idwt_c(ll, highs, size)
     return fns, inverse
 
 
@@ -163,10 +179,12 @@ def run(
     warmup: int = 5,
     pywt: bool = True,
     clock: str = "wall",
+    compile: bool = False,
 ) -> str:
     """Time the forward and inverse pyramids for every size and return the report.
 
     ``clock`` is ``"wall"`` or ``"cpu"`` (thread CPU time, meaningful with one torch thread only).
+    ``compile`` adds ``torch.compile`` of kstereo's functions (compiled before the timed rounds).
 
     Example:
         >>> report = run([(1, 1, 16, 16)], rounds=2, warmup=0, pywt=False)
@@ -182,7 +200,7 @@ def run(
     with torch.inference_mode():
         for size in sizes:
             x = torch.rand(*size)
-            fns, inverse = _cases(x, levels, pywt)
+            fns, inverse = _cases(x, levels, pywt, compile)
             shape = "x".join(map(str, size))
             threads = torch.get_num_threads()
             head = f"{levels} levels, float32, {shape}, {threads} thread(s), {rounds} rounds, {clock} clock:"
@@ -203,6 +221,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--no-pywt", action="store_true", help="skip PyWavelets")
     parser.add_argument(
+        "--compile", action="store_true", help="add torch.compile of kstereo's functions (needs a C++ compiler)"
+    )
+    parser.add_argument(
         "--clock",
         choices=("wall", "cpu"),
         default="wall",
@@ -212,7 +233,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     sizes = args.size or [(1, 3, 540, 960), (8, 3, 320, 736)]
-    print(run(sizes, args.levels, args.rounds, args.warmup, pywt=not args.no_pywt, clock=args.clock))
+    print(
+        run(sizes, args.levels, args.rounds, args.warmup, pywt=not args.no_pywt, clock=args.clock, compile=args.compile)
+    )
     return 0
 
 

@@ -60,3 +60,11 @@ def test_winograd_probe_is_a_convolution_and_runs(capsys):
     assert "Winograd F(2x2,3x3), eager" in out and "max relative error" in out
     with pytest.raises(SystemExit):
         winograd_probe.main(["--shape", "1x8x7x12"])
+
+
+@pytest.mark.slow  # compiles with inductor (a C++ toolchain, ~8 s)
+def test_bench_wavelets_compile_rows():
+    from benchmark.speed import bench_wavelets
+
+    report = bench_wavelets.run([(1, 1, 16, 16)], rounds=1, warmup=0, pywt=False, compile=True)
+    assert report.count("kstereo, torch.compile") == 2  # forward and inverse

@@ -393,3 +393,20 @@ def test_errors_idwt_pyramid() -> None:
         idwt_pyramid(ll, [], size=(4, 4))
     with pytest.raises(TypeError, match=r"idwt_pyramid: level 1: expected bands with ll's dtype and device"):
         idwt_pyramid(ll, [tuple(b.double() for b in highs[0]), highs[1], highs[2]])
+
+
+@pytest.mark.slow
+def test_torch_compile_equals_eager():
+    # The speed route for the DWT (benchmark.speed.bench_wavelets --compile): compiled, the pyramid and
+    # its inverse must give eager's values, at even and odd sizes.
+    compiled_dwt, compiled_idwt = torch.compile(dwt_pyramid), torch.compile(idwt_pyramid)
+    for shape in ((1, 3, 54, 96), (2, 1, 37, 45)):
+        x = torch.rand(shape)
+        with torch.inference_mode():
+            ll, highs = dwt_pyramid(x, 3)
+            c_ll, c_highs = compiled_dwt(x, 3)
+            torch.testing.assert_close(c_ll, ll, atol=1e-6, rtol=0)
+            for bands, c_bands in zip(highs, c_highs, strict=True):
+                for band, c_band in zip(bands, c_bands, strict=True):
+                    torch.testing.assert_close(c_band, band, atol=1e-6, rtol=0)
+            torch.testing.assert_close(compiled_idwt(ll, highs, shape[-2:]), x, atol=1e-6, rtol=0)
