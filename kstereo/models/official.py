@@ -51,8 +51,17 @@ def _load_state_dict(path_or_state_dict: str | os.PathLike[str] | Mapping[str, T
         try:
             sd = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises several types for corrupt/foreign files
+            # torch's own text for this case is mostly advice (weights_only=False, file an issue); keep
+            # the unpickler's reason, else the first line
+            text = str(err)
+            if "WeightsUnpickler error:" in text:
+                text = text.split("WeightsUnpickler error:", 1)[1].split("Check the documentation", 1)[0]
+            lines = [line.strip() for line in text.splitlines() if line.strip()]
+            reason = lines[0] if lines else type(err).__name__
+            reason = reason if len(reason) <= 200 else reason[:200] + "..."
             raise ValueError(
-                f"{path}: not a RAFT-Stereo checkpoint readable with torch.load(weights_only=True): {err}"
+                f"{path}: not a RAFT-Stereo checkpoint readable with torch.load(weights_only=True) "
+                f"(a PyTorch file of tensors and plain containers): {reason}"
             ) from err
         if not isinstance(sd, Mapping):
             raise ValueError(f"{path}: expected a state dict (a mapping of names to tensors), got {type(sd).__name__}")

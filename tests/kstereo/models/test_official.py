@@ -95,8 +95,11 @@ def test_unreadable_files(tmp_path):
         load_official_raft_stereo(bad)
     pickled = tmp_path / "pickled.pth"
     torch.save({"module.x": _Payload()}, pickled)  # needs a full unpickler: refused, never executed
-    with pytest.raises(ValueError, match="readable with torch.load\\(weights_only=True\\)"):
+    with pytest.raises(ValueError, match="readable with torch.load\\(weights_only=True\\)") as info:
         load_official_raft_stereo(pickled)
+    message = str(info.value)
+    # one line with the unpickler's reason, without torch's advice to load with weights_only=False
+    assert "\n" not in message and "False" not in message and "Unsupported global" in message
     lst = tmp_path / "list.pth"
     torch.save([torch.zeros(1)], lst)
     with pytest.raises(ValueError, match="expected a state dict"):
