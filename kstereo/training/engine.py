@@ -432,6 +432,8 @@ class Trainer:
                 device_ids=[info.device.index] if info.device.type != "cpu" else None,
                 find_unused_parameters=cfg.find_unused_parameters,
             )
+        # the data first: a wrong dataset name or root fails before anything is written to the run folder
+        loader = self._build_data(info, self.step) if self.step < cfg.steps else None
         if info.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.out_dir / "config.json", json.dumps(cfg.to_dict(), indent=1))
@@ -451,9 +453,8 @@ class Trainer:
                 log.write(
                     {"kind": "event", "step": self.step, "event": "resumed", "checkpoint": self._resume_from.name}
                 )
-            if self.step >= cfg.steps:
+            if loader is None:
                 return TrainResult(self.step, self.out_dir, last_checkpoint, self.skipped_steps, last_record)
-            loader = self._build_data(info, self.step)
             last_record, last_checkpoint = self._loop(info, loader, log, amp_dtype, last_checkpoint)
         finally:
             log.close()

@@ -67,6 +67,7 @@ def test_resume_continues_a_killed_run(tmp_path, capsys):
         (["--model", "raft_stereo", "--model-opt", "bogus=1", "--steps", "1"], "unknown option(s) bogus"),
         (["--model", "nope", "--steps", "1"], "unknown model 'nope'"),
         (["--data", "kitti2015:{tmp}/missing", "--steps", "1"], "Kitti2015Dataset: the dataset root"),
+        (["--data", "nope:{tmp}", "--steps", "1"], "unknown dataset 'nope'"),
     ],
 )
 def test_user_errors(tmp_path, capsys, argv, message):
@@ -76,6 +77,7 @@ def test_user_errors(tmp_path, capsys, argv, message):
     assert main(["train", *argv, "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("kstereo train: error: ") and message in err, err
+    assert not (tmp_path / "o").exists()  # nothing written for a run that could not start
 
 
 def test_parse_model_options():
