@@ -5,8 +5,9 @@ Each command lives in its own module ``kstereo.cli.<command>`` defining ``HELP``
 things at import time; the heavy work is imported inside ``run``.
 
 Errors that are the user's (bad paths, mismatched images, unknown models) are reported as one
-line, ``kstereo <command>: error: <message>``, with exit code 2. Set ``KSTEREO_DEBUG=1`` to get the
-traceback instead.
+line, ``kstereo <command>: error: <message>``, with exit code 2; where the error carries details
+on further lines (a dataset's expected directory tree), they follow, indented. Set
+``KSTEREO_DEBUG=1`` to get the traceback instead.
 """
 
 from __future__ import annotations
@@ -57,8 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (CLIError, ValueError, TypeError, OSError) as err:
         if os.environ.get("KSTEREO_DEBUG"):
             raise
-        message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        print(f"kstereo {args.command}: error: {message}", file=sys.stderr)
+        lines = str(err).strip().splitlines() or [type(err).__name__]
+        print(f"kstereo {args.command}: error: {lines[0]}", file=sys.stderr)
+        for line in lines[1:]:
+            print(f"    {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"kstereo {args.command}: interrupted", file=sys.stderr)

@@ -96,3 +96,15 @@ def test_user_errors(argv: list[str], message: str, capsys: pytest.CaptureFixtur
     import re
 
     assert re.search(message, err), err
+
+
+def test_missing_dataset_root_shows_the_expected_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "kitti"
+    assert main(["bench", "--no-progress", "--dataset", "kitti2015", "--root", str(missing)]) == 2
+    first, *details = capsys.readouterr().err.splitlines()
+    assert first == (
+        f"kstereo bench: error: Kitti2015Dataset: the dataset root {missing} does not exist or is not a folder; "
+        "expected the layout"
+    )
+    assert details and all(line.startswith("    ") for line in details)
+    assert any("disp_occ_0/" in line for line in details) and any("image_3/" in line for line in details)
