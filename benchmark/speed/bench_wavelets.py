@@ -39,7 +39,7 @@ __all__ = ["main", "naive_dwt_pyramid", "naive_idwt_pyramid", "parse_size", "run
 def naive_dwt_pyramid(x: torch.Tensor, levels: int = 3) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
     """The textbook implementation: four strided slices and twelve adds per level.
 
-    Example:
+    Examples:
         >>> ll, highs = naive_dwt_pyramid(torch.tensor([[[[1.0, 2.0], [3.0, 4.0]]]]), levels=1)
         >>> ll.item(), [float(b) for b in highs[0]]
         (5.0, [-2.0, -1.0, 0.0])
@@ -59,7 +59,7 @@ def naive_dwt_pyramid(x: torch.Tensor, levels: int = 3) -> tuple[torch.Tensor, l
 def naive_idwt_pyramid(ll: torch.Tensor, highs: Sequence[Sequence[torch.Tensor]], size: Sequence[int]) -> torch.Tensor:
     """Inverse of :func:`naive_dwt_pyramid` by strided assignment into a new tensor.
 
-    Example:
+    Examples:
         >>> x = torch.rand(1, 1, 6, 10)
         >>> ll, highs = naive_dwt_pyramid(x, 2)
         >>> torch.allclose(naive_idwt_pyramid(ll, highs, x.shape[-2:]), x, atol=1e-6)
@@ -80,7 +80,7 @@ def naive_idwt_pyramid(ll: torch.Tensor, highs: Sequence[Sequence[torch.Tensor]]
 def parse_size(text: str) -> tuple[int, int, int, int]:
     """Parse ``"BxCxHxW"``.
 
-    Example:
+    Examples:
         >>> parse_size("1x3x540x960")
         (1, 3, 540, 960)
     """
@@ -100,7 +100,7 @@ def time_alternating(
     thread: with one torch thread the work runs in it, and time spent descheduled by other processes
     is not counted, which keeps numbers comparable on a shared machine).
 
-    Example:
+    Examples:
         >>> t = time_alternating({"a": lambda: None, "b": lambda: None}, rounds=3, warmup=1)
         >>> sorted(t), len(t["a"])
         (['a', 'b'], 3)
@@ -186,7 +186,7 @@ def run(
     ``clock`` is ``"wall"`` or ``"cpu"`` (thread CPU time, meaningful with one torch thread only).
     ``compile`` adds ``torch.compile`` of kstereo's functions (compiled before the timed rounds).
 
-    Example:
+    Examples:
         >>> report = run([(1, 1, 16, 16)], rounds=2, warmup=0, pywt=False)
         >>> report.splitlines()[0].split(", ")[:4]
         ['DWT pyramid', '3 levels', 'float32', '1x1x16x16']

@@ -42,7 +42,7 @@ def winograd_filter(weight: Tensor) -> Tensor:
     Returns:
         ``(16, C_in, C_out)``, index ``4 i + j`` for tile position ``(i, j)``.
 
-    Example:
+    Examples:
         >>> winograd_filter(torch.ones(2, 3, 3, 3)).shape
         torch.Size([16, 3, 2])
     """
@@ -63,7 +63,7 @@ def winograd_conv3x3(x: Tensor, u: Tensor, bias: Tensor | None = None) -> Tensor
         ``(N, C_out, H, W)`` (``channels_last``), equal to ``F.conv2d(x, weight, bias, padding=1)`` up to
         float rounding.
 
-    Example:
+    Examples:
         >>> x, w = torch.randn(1, 3, 4, 6, dtype=torch.float64), torch.randn(5, 3, 3, 3, dtype=torch.float64)
         >>> y = winograd_conv3x3(x, winograd_filter(w))
         >>> torch.allclose(y, F.conv2d(x, w, padding=1))
