@@ -5,7 +5,7 @@ from kstereo.update.heads import DisparityHead, UpsampleMaskHead, narrow_conv2d
 from kstereo.update.hp_lstm import HPLSTMCell, hp_lstm, hp_lstm_step
 from kstereo.update.hpu import HighFrequencyPreservationUpdate
 from kstereo.update.motion import MotionEncoder
-from kstereo.update.multilevel import MultiLevelGRUUpdate, interp_to, pool2x
+from kstereo.update.multilevel import MultiLevelGRUUpdate, interp_to, level_input_dims, pool2x
 
 __all__ = [
     "ConvGRU",
@@ -19,6 +19,7 @@ __all__ = [
     "hp_lstm",
     "hp_lstm_step",
     "interp_to",
+    "level_input_dims",
     "narrow_conv2d",
     "pool2x",
 ]

@@ -29,7 +29,7 @@ from kstereo.attention import IterativeFrequencyAdapter, iterative_frequency_ada
 from kstereo.update.heads import DisparityHead, UpsampleMaskHead
 from kstereo.update.hp_lstm import HPLSTMCell, hp_lstm_step
 from kstereo.update.motion import MotionEncoder
-from kstereo.update.multilevel import interp_to, pool2x
+from kstereo.update.multilevel import interp_to, level_input_dims, pool2x
 
 __all__ = ["HighFrequencyPreservationUpdate"]
 
@@ -71,18 +71,10 @@ class HighFrequencyPreservationUpdate(nn.Module):
         motion_channels: int = 126,
     ) -> None:
         super().__init__()
-        if num_levels not in (1, 2, 3):
-            raise ValueError(f"num_levels must be 1, 2 or 3, got {num_levels!r}")
-        if len(hidden_dims) < num_levels:
-            raise ValueError(f"hidden_dims needs {num_levels} entries, got {tuple(hidden_dims)}")
+        self.motion_encoder = MotionEncoder(corr_channels, motion_channels)
+        inputs = level_input_dims(hidden_dims, num_levels, self.motion_encoder.output_dim)
         hd = tuple(hidden_dims)
         self.num_levels, self.factor, self.hidden_dims = num_levels, factor, hd[:num_levels]
-        self.motion_encoder = MotionEncoder(corr_channels, motion_channels)
-        inputs = [self.motion_encoder.output_dim + (hd[1] if num_levels > 1 else 0)]
-        if num_levels > 1:
-            inputs.append(hd[0] + (hd[2] if num_levels > 2 else 0))
-        if num_levels > 2:
-            inputs.append(hd[1])
         self.adapters = nn.ModuleList(IterativeFrequencyAdapter(hd[i], ifa_rounds) for i in range(num_levels))
         self.cells = nn.ModuleList(HPLSTMCell(hd[i], inputs[i]) for i in range(num_levels))
         self.disparity_head = DisparityHead(hd[0])

@@ -11,7 +11,38 @@ from kstereo.update.gru import ConvGRU
 from kstereo.update.heads import DisparityHead, UpsampleMaskHead
 from kstereo.update.motion import MotionEncoder
 
-__all__ = ["MultiLevelGRUUpdate", "interp_to", "pool2x"]
+__all__ = ["MultiLevelGRUUpdate", "interp_to", "level_input_dims", "pool2x"]
+
+
+def level_input_dims(
+    hidden_dims: Sequence[int], num_levels: int, motion_dim: int, extra_dims: Sequence[int] | None = None
+) -> list[int]:
+    """Input channels of each level's recurrent cell in RAFT-Stereo's multi-level update.
+
+    The finest level (1/4) takes the motion features and the upsampled 1/8 state, the 1/8 level the
+    pooled 1/4 state and the upsampled 1/16 state, the 1/16 level the pooled 1/8 state; ``extra_dims``
+    adds channels per level (e.g. F_h concatenated). Also checks ``num_levels`` and the lengths.
+
+    Examples:
+        >>> level_input_dims((128, 128, 128), 3, 128)
+        [256, 256, 128]
+        >>> level_input_dims((128, 128, 128), 1, 128, extra_dims=(64,))
+        [192]
+    """
+    if num_levels not in (1, 2, 3):
+        raise ValueError(f"num_levels must be 1, 2 or 3, got {num_levels!r}")
+    if len(hidden_dims) < num_levels:
+        raise ValueError(f"hidden_dims needs {num_levels} entries, got {tuple(hidden_dims)}")
+    extra = tuple(extra_dims) if extra_dims is not None else (0,) * num_levels
+    if len(extra) < num_levels:
+        raise ValueError(f"extra_dims needs {num_levels} entries, got {extra}")
+    hd = tuple(hidden_dims)
+    inputs = [motion_dim + (hd[1] if num_levels > 1 else 0) + extra[0]]
+    if num_levels > 1:
+        inputs.append(hd[0] + (hd[2] if num_levels > 2 else 0) + extra[1])
+    if num_levels > 2:
+        inputs.append(hd[1] + extra[2])
+    return inputs
 
 
 def pool2x(x: Tensor) -> Tensor:
@@ -81,21 +112,10 @@ class MultiLevelGRUUpdate(nn.Module):
         extra_dims: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
-        if num_levels not in (1, 2, 3):
-            raise ValueError(f"num_levels must be 1, 2 or 3, got {num_levels!r}")
-        if len(hidden_dims) < num_levels:
-            raise ValueError(f"hidden_dims needs {num_levels} entries, got {tuple(hidden_dims)}")
-        extra = tuple(extra_dims) if extra_dims is not None else (0,) * num_levels
-        if len(extra) < num_levels:
-            raise ValueError(f"extra_dims needs {num_levels} entries, got {extra}")
+        self.motion_encoder = MotionEncoder(corr_channels, motion_channels)
+        inputs = level_input_dims(hidden_dims, num_levels, self.motion_encoder.output_dim, extra_dims)
         hd = tuple(hidden_dims)
         self.num_levels, self.factor, self.hidden_dims = num_levels, factor, hd[:num_levels]
-        self.motion_encoder = MotionEncoder(corr_channels, motion_channels)
-        inputs = [self.motion_encoder.output_dim + (hd[1] if num_levels > 1 else 0) + extra[0]]
-        if num_levels > 1:
-            inputs.append(hd[0] + (hd[2] if num_levels > 2 else 0) + extra[1])
-        if num_levels > 2:
-            inputs.append(hd[1] + extra[2])
         self.cells = nn.ModuleList(ConvGRU(hd[i], inputs[i]) for i in range(num_levels))
         self.disparity_head = DisparityHead(hd[0])
         self.mask_head = UpsampleMaskHead(hd[0], factor)

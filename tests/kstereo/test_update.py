@@ -103,3 +103,18 @@ def test_motion_encoder_encode_is_forward_without_disparity():
     enc = MotionEncoder(corr_channels=9, out_channels=10)
     corr, d = torch.rand(1, 9, 6, 6), torch.rand(1, 1, 6, 6)
     assert torch.equal(enc.encode(corr, d), enc(corr, d)[:, :-1])
+
+
+def test_level_input_dims_by_hand_and_errors():
+    from kstereo.update import level_input_dims
+
+    # [motion 128 + up(h_8) 96, h_4 64 pooled + up(h_16) 32, h_8 96 pooled], plus extra per level
+    assert level_input_dims((64, 96, 32), 3, 128) == [224, 96, 96]
+    assert level_input_dims((64, 96, 32), 2, 128, extra_dims=(1, 2)) == [225, 66]
+    assert level_input_dims((64,), 1, 128) == [128]
+    with pytest.raises(ValueError, match="num_levels must be 1, 2 or 3, got 4"):
+        level_input_dims((64, 96, 32), 4, 128)
+    with pytest.raises(ValueError, match=r"hidden_dims needs 3 entries, got \(64, 96\)"):
+        level_input_dims((64, 96), 3, 128)
+    with pytest.raises(ValueError, match=r"extra_dims needs 2 entries, got \(1,\)"):
+        level_input_dims((64, 96), 2, 128, extra_dims=(1,))
