@@ -172,6 +172,11 @@ def _operand_views(f_left: Tensor, f_right: Tensor) -> tuple[Tensor, Tensor]:
     return _at_least_float32(f_left).permute(0, 2, 3, 1), _at_least_float32(f_right).permute(0, 2, 1, 3)
 
 
+def _out_of_place(a: Tensor, b: Tensor) -> bool:
+    """Whether the levels must be built out of place: autograd follows the operands, or graph capture."""
+    return (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)) or torch.compiler.is_compiling()
+
+
 def _padded_levels(
     a: Tensor,
     b: Tensor,
@@ -187,8 +192,9 @@ def _padded_levels(
 
     ``a``, ``b`` from `_operands` (a slice of rows of them for a chunk), or, with ``scale = 1 / sqrt(D)``,
     from `_operand_views`: then level 0 is ``scale · a b`` computed into ``scratch`` (``(rows, width)`` or
-    more rows) and written into the padded level. ``width`` is the unpadded right width. ``buffers`` (from
-    an earlier call with as many rows or more) are reused: their padding columns are zero already.
+    more rows; allocated when ``None``) and written into the padded level. ``width`` is the unpadded right
+    width. ``buffers`` (from an earlier call with as many rows or more) are reused: their padding columns
+    are zero already.
     Returns the padded levels and the unpadded widths.
     """
     bsz, h, w1, _ = a.shape
@@ -196,8 +202,8 @@ def _padded_levels(
     widths = [width]
     for _ in range(levels - 1):
         widths.append(widths[-1] // 2)
-    if (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)) or torch.compiler.is_compiling():
-        # out-of-place: differentiable and traceable
+    if _out_of_place(a, b):
+        # differentiable and traceable
         with torch.autocast(a.device.type, enabled=False):  # correlation stays in (at least) float32 under AMP
             level0 = torch.matmul(a, b)
         if scale is not None:
@@ -216,9 +222,7 @@ def _padded_levels(
         if scale is None:
             torch.matmul(a, b, out=out[0].view(bsz, h, w1, -1))
         else:
-            if scratch is None or scratch.shape[0] < rows or scratch.shape[1] != width:
-                scratch = a.new_empty(rows, width)
-            product = scratch[:rows]
+            product = (scratch if scratch is not None else a.new_empty(rows, width))[:rows]
             torch.matmul(a, b, out=product.view(bsz, h, w1, width))
             torch.mul(product, scale, out=out[0][:, pad : pad + width])
     for i in range(1, levels):
@@ -363,9 +367,8 @@ class LightCorrelationPyramid1D(CorrelationLookup):
         channels = self.levels * (2 * self.radius + 1)
         out = disparity.new_empty(b, h, w1, channels, dtype=self._a.dtype)
         buffers: list[Tensor] | None = None
-        differentiable = torch.is_grad_enabled() and (self._a.requires_grad or self._b.requires_grad)
-        scratch = None  # the matmul target of the in-place path, reused from chunk to chunk
-        if not (differentiable or torch.compiler.is_compiling()):
+        scratch = None  # the matmul target of the in-place path, sized for the first (largest) chunk and reused
+        if not _out_of_place(self._a, self._b):
             scratch = self._a.new_empty(b * min(h, self.rows_per_chunk) * w1, self._width)
         for r0 in range(0, h, self.rows_per_chunk):
             r1 = min(h, r0 + self.rows_per_chunk)
