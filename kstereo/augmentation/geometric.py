@@ -93,11 +93,6 @@ def resize_mask(mask: Tensor, size: tuple[int, int]) -> Tensor:
     return out if mask.is_floating_point() else out.round().to(mask.dtype)
 
 
-def _resize_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor]:
-    out, has, _ = _scatter_sparse(disparity, valid, size)
-    return out, has
-
-
 def _scatter_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor, Tensor]:
     # Also returns, per output pixel, the flat index of the input pixel that landed there (-1: none).
     b, _, h, w = disparity.shape
@@ -118,11 +113,14 @@ def _scatter_sparse(disparity: Tensor, valid: Tensor, size: tuple[int, int]) -> 
     return out.view(b, 1, h2, w2), has.view(b, 1, h2, w2), winner
 
 
-def _follow_scatter(mask: Tensor, winner: Tensor, size: tuple[int, int]) -> Tensor:
+def _follow_scatter(mask: Tensor, winner: Tensor | None, size: tuple[int, int]) -> Tensor:
     """Resample a map the way `_scatter_sparse` moved the valid pixels.
 
-    Where a valid pixel landed, the map's value at that pixel's source; elsewhere nearest neighbour.
+    Where a valid pixel landed, the map's value at that pixel's source; elsewhere nearest neighbour
+    (everywhere when ``winner`` is ``None``: dense ground truth, nothing was scattered).
     """
+    if winner is None:
+        return resize_mask(mask, size)
     b, k = mask.shape[:2]
     h2, w2 = size
     near = resize_mask(mask, size)
@@ -131,12 +129,27 @@ def _follow_scatter(mask: Tensor, winner: Tensor, size: tuple[int, int]) -> Tens
     return torch.where((winner >= 0).view(b, 1, h2, w2), moved, near)
 
 
-def _check_resize_inputs(disparity: Tensor, valid: Tensor) -> None:
+def _resize_disparity(
+    disparity: Tensor, valid: Tensor, size: tuple[int, int], sparse: bool
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """`resize_disparity`, plus the scatter sources of the sparse case (``None`` when dense or unchanged)."""
     if disparity.ndim != 4 or disparity.shape[1] != 1 or valid.shape != disparity.shape:
         raise ValueError(
             "resize_disparity: expected disparity and valid of one shape (B, 1, H, W), "
             f"got {tuple(disparity.shape)} and {tuple(valid.shape)}"
         )
+    size = (int(size[0]), int(size[1]))
+    if tuple(disparity.shape[-2:]) == size:
+        return disparity, valid, None
+    if sparse:
+        return _scatter_sparse(disparity, valid, size)
+    fx = size[1] / disparity.shape[-1]
+    weight = valid.to(disparity.dtype)
+    num = resize(disparity * weight, size, interpolation="bilinear", align_corners=False)
+    den = resize(weight, size, interpolation="bilinear", align_corners=False)
+    ok = den >= _DENSE_VALID_WEIGHT
+    out = torch.where(ok, num / den.clamp_min(_DENSE_VALID_WEIGHT) * fx, torch.zeros_like(num))
+    return out, ok, None
 
 
 def resize_disparity(
@@ -165,18 +178,7 @@ def resize_disparity(
         >>> out.tolist(), ok.tolist()
         ([[[[2.0, 4.0]]]], [[[[True, True]]]])
     """
-    _check_resize_inputs(disparity, valid)
-    size = (int(size[0]), int(size[1]))
-    if tuple(disparity.shape[-2:]) == size:
-        return disparity, valid
-    if sparse:
-        return _resize_sparse(disparity, valid, size)
-    fx = size[1] / disparity.shape[-1]
-    weight = valid.to(disparity.dtype)
-    num = resize(disparity * weight, size, interpolation="bilinear", align_corners=False)
-    den = resize(weight, size, interpolation="bilinear", align_corners=False)
-    ok = den >= _DENSE_VALID_WEIGHT
-    out = torch.where(ok, num / den.clamp_min(_DENSE_VALID_WEIGHT) * fx, torch.zeros_like(num))
+    out, ok, _ = _resize_disparity(disparity, valid, size, sparse)
     return out, ok
 
 
@@ -219,39 +221,26 @@ def resize_stereo(sample: StereoSample, size: tuple[int, int], *, sparse: bool =
     def image(x: Tensor) -> Tensor:
         return resize(x, size, interpolation="bilinear", align_corners=False)
 
+    # Sparse ground truth is scattered, and the masks of a moved point move with it (the region a point
+    # counts in, "noc" or a KITTI obj_map label, stays its own); `winner` is None when dense.
+    disparity, valid, winner = _resize_disparity(sample.disparity, sample.valid, size, sparse)
+    nonocc = _follow_scatter(sample.nonocc, winner, size)
     extras: dict[str, Tensor] = {}
-    if not sparse:
-        disparity, valid = resize_disparity(sample.disparity, sample.valid, size)
-        if "disparity_right" in sample.extras:
-            d_r, v_r = resize_disparity(sample.extras["disparity_right"], _right_valid(sample), size)
-            extras["disparity_right"] = d_r
-            if "valid_right" in sample.extras:
-                extras["valid_right"] = v_r
-        for key, value in sample.extras.items():
-            if key not in extras:
-                extras[key] = resize_mask(value, size)
-        nonocc = resize_mask(sample.nonocc, size)
-    else:
-        # Sparse: the masks of a moved ground-truth point move with it (the region a point counts in,
-        # "noc" or a KITTI obj_map label, stays its own); pixels without ground truth take nearest.
-        _check_resize_inputs(sample.disparity, sample.valid)
-        disparity, valid, winner = _scatter_sparse(sample.disparity, sample.valid, size)
-        nonocc = _follow_scatter(sample.nonocc, winner, size)
-        winner_right = None
-        if "disparity_right" in sample.extras:
-            d_r, v_r, winner_right = _scatter_sparse(sample.extras["disparity_right"], _right_valid(sample), size)
-            extras["disparity_right"] = d_r
-            if "valid_right" in sample.extras:
-                extras["valid_right"] = v_r
-        for key, value in sample.extras.items():
-            if key in extras:
-                continue
-            if key == "nonocc_right" and winner_right is not None:
-                extras[key] = _follow_scatter(value, winner_right, size)
-            elif key.endswith("_right"):
-                extras[key] = resize_mask(value, size)
-            else:
-                extras[key] = _follow_scatter(value, winner, size)
+    winner_right = None
+    if "disparity_right" in sample.extras:
+        d_r, v_r, winner_right = _resize_disparity(sample.extras["disparity_right"], _right_valid(sample), size, sparse)
+        extras["disparity_right"] = d_r
+        if "valid_right" in sample.extras:
+            extras["valid_right"] = v_r
+    for key, value in sample.extras.items():
+        if key in extras:
+            continue
+        if key == "nonocc_right":
+            extras[key] = _follow_scatter(value, winner_right, size)
+        elif key.endswith("_right"):
+            extras[key] = resize_mask(value, size)
+        else:
+            extras[key] = _follow_scatter(value, winner, size)
     return sample._replace(
         left=image(sample.left),
         right=image(sample.right),
