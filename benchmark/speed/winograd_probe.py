@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
-from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+from benchmark.speed.bench_wavelets import parse_size, time_alternating
 
 __all__ = ["main", "winograd_conv3x3", "winograd_filter"]
 
@@ -95,30 +95,15 @@ def winograd_conv3x3(x: Tensor, u: Tensor, bias: Tensor | None = None) -> Tensor
     return out.permute(0, 3, 1, 2)
 
 
-def _time(fns: dict[str, Callable[[], object]], runs: int) -> dict[str, list[float]]:
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for f in fns.values():  # warm-up
-        f()
-    for _ in range(runs):
-        for name, f in fns.items():
-            t = time.perf_counter()
-            f()
-            times[name].append(time.perf_counter() - t)
-    return times
-
-
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry: time direct, Winograd and the Winograd GEMM alone; print the table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--shape", default="1x384x96x312", help="N x C_in x H x W (default: the finest GRU's)")
+    p.add_argument("--shape", type=parse_size, default=(1, 384, 96, 312), help="NxC_inxHxW (default: the finest GRU's)")
     p.add_argument("--out-channels", type=int, default=128)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--runs", type=int, default=7)
     args = p.parse_args(argv)
-    try:
-        n, c, h, w = (int(v) for v in args.shape.lower().split("x"))
-    except ValueError:
-        p.error(f"--shape: expected N x C x H x W such as 1x384x96x312, got {args.shape!r}")
+    n, c, h, w = args.shape
     if h % 2 or w % 2:
         p.error(f"--shape: Winograd F(2x2, 3x3) here needs an even H and W, got {h}x{w}")
     torch.set_num_threads(args.threads)
@@ -131,13 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     with torch.inference_mode():
         ref = F.conv2d(x, weight, bias, padding=1)
         err = float((winograd_conv3x3(x, u, bias) - ref).abs().max() / ref.abs().max())
-        times = _time(
+        times = time_alternating(
             {
                 "direct conv2d (oneDNN)": lambda: F.conv2d(x, weight, bias, padding=1),
                 "Winograd F(2x2,3x3), eager": lambda: winograd_conv3x3(x, u, bias),
                 "its batched GEMM alone": lambda: torch.bmm(v, u),
             },
-            args.runs,
+            rounds=args.runs,
+            warmup=1,
         )
     flop = 2.0 * n * h * w * c * co * 9
     print(f"3x3 conv {n}x{c}x{h}x{w} -> {co}, float32, {args.threads} thread(s), {args.runs} alternating runs")
