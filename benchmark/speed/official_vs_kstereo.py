@@ -46,11 +46,12 @@ import json
 import os
 import statistics
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from benchmark.report import atomic_write_text
 
 TOLERANCE_MAX, TOLERANCE_MEAN = 1e-3, 1e-4
 
@@ -312,18 +313,6 @@ def _one_interop_thread(torch: Any) -> None:
         torch.set_num_interop_threads(1)
 
 
-def _write_json(path: str, result: dict[str, Any]) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 MALLOC_TUNED = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(2**40)}
 
 
@@ -369,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     result = run(args)
     if args.json:
-        _write_json(args.json, result)
+        atomic_write_text(args.json, json.dumps(result, indent=1))
     return 0
 
 

@@ -32,9 +32,10 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from typing import Any
+
+from benchmark.report import atomic_write_text
 
 DEFAULT_SIZES = ("256x256", "512x768", "384x1248", "1024x1536", "1504x2240", "2016x2976")
 
@@ -116,19 +117,6 @@ def _one_interop_thread(torch: Any) -> None:
         torch.set_num_interop_threads(1)
 
 
-def _write_json(path: str, data: Any) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point: one child process per size and implementation, a table, optional JSON."""
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
@@ -175,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                 line += f"  (forward with {r['verify_iters']} iterations: {r['verify_s']:.1f} s measured)"
             print(line, flush=True)
             if args.json:
-                _write_json(args.json, rows)
+                atomic_write_text(args.json, json.dumps(rows, indent=1))
     return 0
 
 
