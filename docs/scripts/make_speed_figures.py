@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+
+from kstereo._io import atomic_write
 
 ROOT = Path(__file__).resolve().parents[2]
 IMG = ROOT / "docs" / "img" / "speed"
@@ -90,14 +90,7 @@ def plot(datasets: dict[str, list[dict]], out: Path) -> None:
     ax_m.axhline(24, color="grey", lw=0.8)
     ax_m.text(0.07, 24 * 1.05, "24 GiB", fontsize=7, color="grey")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp)
-        os.replace(tmp, out)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(out, lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
 
 
