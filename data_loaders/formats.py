@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 import os
 import struct
-import tempfile
 import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -42,6 +41,8 @@ import numpy.typing as npt
 import torch
 from PIL import Image
 from torch import Tensor
+
+from kstereo._io import atomic_write
 
 __all__ = [
     "FormatError",
@@ -99,18 +100,13 @@ def _require_file(path: PathLike) -> Path:
 
 
 def _atomic_write(path: PathLike, write: Callable[[IO[bytes]], None]) -> None:
-    """Call ``write`` on a temporary file beside ``path``, then move it onto ``path``."""
-    dest = Path(path)
-    if not dest.parent.is_dir():
-        raise FileNotFoundError(f"{dest}: the folder {dest.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+    """Call ``write`` on a temporary file beside ``path``, then move it onto ``path`` (`atomic_write`)."""
+
+    def fill(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             write(f)
-        os.replace(tmp, dest)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    atomic_write(path, fill)
 
 
 def _load_pil(path: PathLike) -> Image.Image:
