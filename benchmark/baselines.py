@@ -24,10 +24,11 @@ Convention:
       extended up and down); ``"none"``: invalid pixels stay 0. Pixels of an image row without a
       single valid pixel (and not reached by the column pass) become 0.
     - Search range: 64 disparities is OpenCV's sample, not a fair range for Middlebury (``ndisp`` up
-      to 800 at full size) or KITTI. The benchmark's SGBM (`benchmark.protocols.DataRangeSGBMMethod`)
-      takes it from the data instead: the frame's ``calib.txt`` ``ndisp`` for Middlebury and ETH3D,
-      the protocol's maximum (192) for KITTI and Scene Flow, rounded up to a multiple of 16
-      (`round_up_disparities`) and capped at what the image width allows (`fit_num_disparities`).
+      to 800 at full size) or KITTI. The benchmark's SGBM (`benchmark.methods.DataRangeSGBMMethod`,
+      what ``make_method("sgbm", protocol=...)`` builds) takes it from the data instead: the frame's
+      ``calib.txt`` ``ndisp`` (`frame_ndisp`) for Middlebury and ETH3D, the protocol's maximum (192)
+      for KITTI and Scene Flow, rounded up to a multiple of 16 (`round_up_disparities`) and capped at
+      what the image width allows (`fit_num_disparities`).
     - Overrides: `parse_sgbm_overrides` reads ``key=value`` words (``kstereo bench --sgbm
       num_disparities=256 block_size=7``); names are `SGBMParams` fields (OpenCV's camelCase names are
       accepted too). A new ``block_size`` or ``grayscale`` without explicit ``p1``/``p2`` recomputes
@@ -55,6 +56,7 @@ __all__ = [
     "create_sgbm",
     "fill_invalid",
     "fit_num_disparities",
+    "frame_ndisp",
     "parse_sgbm_overrides",
     "round_up_disparities",
     "sgbm_disparity",
@@ -224,6 +226,24 @@ def round_up_disparities(max_disparity: float, multiple: int = 16) -> int:
         (112, 192, 16)
     """
     return max(multiple, math.ceil(max_disparity / multiple) * multiple)
+
+
+def frame_ndisp(meta: Mapping[str, Any]) -> int | None:
+    """A frame's ``calib.txt`` ``ndisp`` from its ``meta`` (the largest of a batch), ``None`` where unknown.
+
+    ``meta["ndisp"]`` may be a number, a list or tuple of numbers, or a tensor (a batch's meta); a
+    missing key, an empty batch or a value of 0 or less (no ``calib.txt``) is unknown.
+
+    Examples:
+        >>> frame_ndisp({"ndisp": 140}), frame_ndisp({"ndisp": [68, 140]}), frame_ndisp({"ndisp": torch.tensor([90])})
+        (140, 140, 90)
+        >>> frame_ndisp({"ndisp": 0}), frame_ndisp({})
+        (None, None)
+    """
+    ndisp = meta.get("ndisp", 0)
+    values = ndisp.tolist() if isinstance(ndisp, Tensor) else ndisp
+    largest = max(values, default=0) if isinstance(values, list | tuple) else values
+    return int(largest) if largest and int(largest) > 0 else None
 
 
 def fit_num_disparities(num_disparities: int, width: int, params: SGBMParams) -> int:

@@ -7,26 +7,37 @@ for an official RAFT-Stereo checkpoint, ``classical`` for SGBM, ``files <dir>`` 
 
 `make_method` turns a command-line word into a method: ``sgbm``, a registry model name
 (``raft_stereo``, ``wavelet_raft``, ...), a kstereo checkpoint (``.safetensors``) or an official
-RAFT-Stereo checkpoint (``.pth``/``.pt``).
+RAFT-Stereo checkpoint (``.pth``/``.pt``). Its ``sgbm`` is `DataRangeSGBMMethod`, which searches the
+disparity range the data and the protocol give (``make_method("sgbm", protocol=p)``: the range
+``kstereo bench`` searches); `SGBMMethod` always searches ``params.num_disparities`` (64).
 
 Examples:
     >>> m = make_method("sgbm")
-    >>> m.name, m.weights
-    ('sgbm', 'classical')
+    >>> m.name, m.weights, type(m).__name__
+    ('sgbm', 'classical', 'DataRangeSGBMMethod')
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 from torch import Tensor, nn
 
-from benchmark.baselines import SGBMParams, fill_invalid, sgbm_disparity
+from benchmark.baselines import (
+    SGBMParams,
+    fill_invalid,
+    fit_num_disparities,
+    frame_ndisp,
+    round_up_disparities,
+    sgbm_disparity,
+)
 from benchmark.predictions import find_prediction, frame_name, read_prediction
 from kstereo.models.base import IterativeStereoModel
 from kstereo.types import StereoSample
@@ -34,11 +45,13 @@ from kstereo.upsample import pad_to_multiple, unpad
 
 __all__ = [
     "GENERIC_CHECKPOINT_STEMS",
+    "DataRangeSGBMMethod",
     "Method",
     "ModelMethod",
     "Prediction",
     "PredictionsMethod",
     "SGBMMethod",
+    "SearchRange",
     "checkpoint_name",
     "make_method",
 ]
@@ -195,6 +208,162 @@ class SGBMMethod(Method):
         return {**super().describe(), "params": self.params.to_dict()}
 
 
+class SearchRange(Protocol):
+    """What `DataRangeSGBMMethod` reads of a protocol: `benchmark.protocols.Protocol` is one.
+
+    (A structural type, so that this module need not import `benchmark.protocols`, which imports it.)
+    """
+
+    @property
+    def search_max(self) -> int | None:
+        """The range to cover where a frame gives none (``None``: the method's default)."""
+        ...
+
+    @property
+    def search_from_ndisp(self) -> bool:
+        """Whether a frame's ``meta["ndisp"]`` (``calib.txt``) gives its range where known."""
+        ...
+
+    def search_disparity(self, meta: Mapping[str, Any]) -> int | None:
+        """The range to search on the frame of ``meta`` (``None``: the method's default)."""
+        ...
+
+
+class DataRangeSGBMMethod(SGBMMethod):
+    """OpenCV's SGBM searching the disparity range the data and the protocol give, frame by frame.
+
+    Per frame the range is `benchmark.protocols.Protocol.search_disparity`: the
+    scene's ``calib.txt`` ``ndisp`` (Middlebury, ETH3D), else the protocol's ``search_max`` (192 for
+    KITTI and Scene Flow), else ``params.num_disparities``. Without a protocol it is the frame's
+    ``meta["ndisp"]`` where known (> 0; `benchmark.baselines.frame_ndisp`), else
+    ``params.num_disparities`` (the rule of the generic protocol). The range is rounded up to a
+    multiple of 16 (`round_up_disparities`) and capped at what the image width allows
+    (`fit_num_disparities`). With ``fixed_range`` it is ``params.num_disparities`` everywhere (an
+    explicit ``--sgbm num_disparities=N``). `describe` reports the rule and the range of every frame;
+    `merge_descriptions` joins those of the processes of a distributed run.
+
+    Args:
+        protocol: the protocol whose search rule applies (``None``: the frames' ``meta["ndisp"]``).
+        params: the other SGBM parameters (and the fallback range).
+        name: report name.
+        fixed_range: search ``params.num_disparities`` on every frame.
+
+    Examples:
+        >>> from benchmark.protocols import middlebury
+        >>> right = torch.rand(1, 3, 32, 240)
+        >>> s = StereoSample.create(torch.roll(right, 4, -1), right, meta={"ndisp": 100})
+        >>> m = DataRangeSGBMMethod(middlebury("H"))
+        >>> _ = m.predict(s, 0)
+        >>> m.ranges, m.describe()["params"]["num_disparities"]
+        ([112], 112)
+    """
+
+    def __init__(
+        self,
+        protocol: SearchRange | None = None,
+        params: SGBMParams | None = None,
+        name: str = "sgbm",
+        fixed_range: bool = False,
+    ) -> None:
+        super().__init__(params, name)
+        self.protocol = protocol
+        self.fixed_range = fixed_range
+        #: the range searched on each frame so far, in order
+        self.ranges: list[int] = []
+        #: frames whose range was capped by the image width
+        self.capped = 0
+
+    @property
+    def rule(self) -> str:
+        """How the range is chosen, in words (for reports)."""
+        if self.fixed_range:
+            return f"fixed: {self.params.num_disparities} (--sgbm num_disparities)"
+        parts = []
+        if self.protocol is None or self.protocol.search_from_ndisp:
+            parts.append("calib.txt ndisp of each frame")
+        if self.protocol is not None and self.protocol.search_max is not None:
+            parts.append(f"the protocol's maximum {self.protocol.search_max}")
+        parts.append(f"default {self.params.num_disparities}")
+        return ", else ".join(parts) + "; rounded up to a multiple of 16, capped by the image width"
+
+    def num_disparities(self, sample: StereoSample) -> int:
+        """The range to search on ``sample``."""
+        if self.fixed_range:
+            return self.params.num_disparities
+        meta = sample.meta
+        wanted = frame_ndisp(meta) if self.protocol is None else self.protocol.search_disparity(meta)
+        num = self.params.num_disparities if wanted is None else round_up_disparities(wanted)
+        fitted = fit_num_disparities(num, sample.left.shape[-1], self.params)
+        self.capped += fitted < num
+        return fitted
+
+    def predict(
+        self, sample: StereoSample, index: int, pad_multiple: int = 32, return_sequence: bool = False
+    ) -> Prediction:
+        """Match the pair with SGBM over the frame's range and fill its invalid pixels."""
+        num = self.num_disparities(sample)
+        self.ranges.append(num)
+        params = dataclasses.replace(self.params, num_disparities=num)
+        disparity, invalid = sgbm_disparity(sample.left, sample.right, params)
+        return Prediction(disparity, invalid)
+
+    def _searched(self, ranges: list[int]) -> int | str:
+        """A report's ``params["num_disparities"]``: the range if the same on every frame, else ``"min-max"``."""
+        used = sorted(set(ranges))
+        if not used:
+            return self.params.num_disparities
+        return used[0] if len(used) == 1 else f"{used[0]}-{used[-1]}"
+
+    def describe(self) -> dict[str, Any]:
+        """Name, weights, parameters, the range rule, the range of every frame, how many were capped.
+
+        ``params["num_disparities"]`` is the range searched if it was the same on every frame, else ``"min-max"``.
+        """
+        info = super().describe()
+        info.update(
+            params={**info["params"], "num_disparities": self._searched(self.ranges)},
+            search_range=self.rule,
+            num_disparities_per_frame=list(self.ranges),
+            frames_capped_by_width=self.capped,
+        )
+        return info
+
+    def merge_descriptions(self, described: list[dict[str, Any]], frames: list[list[int]]) -> dict[str, Any]:
+        """The description of a distributed run from those of its processes (`benchmark.runner`).
+
+        ``described[r]`` is `describe` of process ``r``'s copy of the method and ``frames[r]`` the
+        dataset indices that process evaluated, in order (one range each). The result is process 0's
+        description with ``num_disparities_per_frame`` in dataset order over every process,
+        ``frames_capped_by_width`` summed and ``params["num_disparities"]`` taken over all frames: what
+        one process evaluating every frame describes. Where the ranges do not match the frames (a
+        method that also predicted outside this run) or a frame comes twice, nothing is merged:
+        process 0's description is kept and every process's listed under ``"per_process"``.
+
+        Examples:
+            >>> m = DataRangeSGBMMethod()
+            >>> ranks = [{**m.describe(), "num_disparities_per_frame": r} for r in ([112, 80], [96])]
+            >>> merged = m.merge_descriptions(ranks, [[0, 2], [1]])
+            >>> merged["num_disparities_per_frame"], merged["params"]["num_disparities"]
+            ([112, 96, 80], '80-112')
+        """
+        if len(described) != len(frames):
+            raise ValueError(f"merge_descriptions: {len(described)} descriptions for {len(frames)} frame lists")
+        by_frame: dict[int, int] = {}
+        for info, indices in zip(described, frames, strict=True):
+            ranges = list(info.get("num_disparities_per_frame", ()))
+            if len(ranges) != len(indices) or not by_frame.keys().isdisjoint(indices):
+                return {**described[0], "per_process": list(described)}
+            by_frame.update(zip(indices, ranges, strict=True))
+        ranges = [by_frame[i] for i in sorted(by_frame)]
+        merged = dict(described[0])
+        merged.update(
+            params={**described[0]["params"], "num_disparities": self._searched(ranges)},
+            num_disparities_per_frame=ranges,
+            frames_capped_by_width=sum(int(info.get("frames_capped_by_width", 0)) for info in described),
+        )
+        return merged
+
+
 class PredictionsMethod(Method):
     """Disparities read from a folder (see `benchmark.predictions`), one file per frame.
 
@@ -262,31 +431,57 @@ def checkpoint_name(path: str | os.PathLike[str]) -> str:
     return folder.name
 
 
-def make_method(spec: str, iters: int | None = None, name: str | None = None) -> Method:
+def make_method(
+    spec: str,
+    iters: int | None = None,
+    name: str | None = None,
+    *,
+    protocol: SearchRange | None = None,
+    sgbm_params: SGBMParams | None = None,
+    fixed_range: bool = False,
+) -> Method:
     """Build a method from a word: ``sgbm``, a registry model name, or a checkpoint path.
 
+    ``sgbm`` is a `DataRangeSGBMMethod`: with ``protocol`` it searches the range the protocol's rule
+    gives on each frame (``kstereo bench``'s SGBM: the ``calib.txt`` ``ndisp`` for Middlebury and
+    ETH3D, 192 for KITTI and Scene Flow); without one, the frame's ``meta["ndisp"]`` where it is
+    known (> 0), else ``sgbm_params.num_disparities`` (64 by default). Either way rounded up to a
+    multiple of 16 and capped by the image width.
+
     Args:
-        spec: ``"sgbm"``; a name from `list_models` (random weights); a kstereo
+        spec: ``"sgbm"``; a name from `list_models` (its shipped trained weights where
+            `list_pretrained` has it, random weights otherwise); a kstereo
             checkpoint (``.safetensors``, `load_checkpoint`); an official
             RAFT-Stereo checkpoint (``.pth``/``.pt``, `load_official_raft_stereo`).
         iters: update iterations for learned models.
         name: report name (default: the word, or `checkpoint_name` of a checkpoint: its file stem, or
             its run folder's name when the stem is generic such as ``model``).
+        protocol: the evaluation protocol (a `benchmark.protocols.Protocol`), whose search range
+            ``sgbm`` uses; the other methods do not need it.
+        sgbm_params: ``sgbm``'s parameters (default `SGBMParams`); its ``num_disparities`` is the
+            fallback range.
+        fixed_range: ``sgbm`` searches ``sgbm_params.num_disparities`` on every frame.
 
     Returns:
         The method.
 
     Raises:
-        ValueError: for a word that is none of these (the message lists the models).
+        ValueError: for a word that is none of these (the message lists the models), or
+            ``sgbm_params``/``fixed_range`` for a method other than ``sgbm``.
         FileNotFoundError: for a checkpoint path that does not exist.
 
     Examples:
         >>> make_method("raft_stereo", iters=4).weights
         'random'
+        >>> from benchmark.protocols import get_protocol
+        >>> make_method("sgbm", protocol=get_protocol("kitti2015")).describe()["search_range"]
+        "the protocol's maximum 192, else default 64; rounded up to a multiple of 16, capped by the image width"
     """
     if spec == "sgbm":
-        return SGBMMethod(name=name or "sgbm")
-    from kstereo.models import OFFICIAL_SUFFIXES, list_models, load_model
+        return DataRangeSGBMMethod(protocol, sgbm_params, name or "sgbm", fixed_range=fixed_range)
+    if sgbm_params is not None or fixed_range:
+        raise ValueError(f"make_method({spec!r}): sgbm_params and fixed_range apply to 'sgbm' only")
+    from kstereo.models import OFFICIAL_SUFFIXES, list_models, list_pretrained, load_model
 
     path = Path(spec)
     is_file = path.suffix.lower() in (".safetensors", *OFFICIAL_SUFFIXES)
@@ -297,5 +492,5 @@ def make_method(spec: str, iters: int | None = None, name: str | None = None) ->
             f"unknown method {spec!r}: expected 'sgbm', a model name ({', '.join(list_models())}), "
             "a kstereo checkpoint (.safetensors) or an official checkpoint (.pth/.pt)"
         )
-    model = load_model(spec)
+    model = load_model(spec, pretrained=not is_file and spec in list_pretrained())
     return ModelMethod(model, name or (checkpoint_name(path) if is_file else spec), str(model.weights_info), iters)

@@ -56,8 +56,10 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from benchmark.baselines import SGBMParams, fit_num_disparities, round_up_disparities, sgbm_disparity
-from benchmark.methods import Prediction, SGBMMethod
+from benchmark.baselines import frame_ndisp
+
+# Its home until `benchmark.methods.make_method` built it; imported from here still works.
+from benchmark.methods import DataRangeSGBMMethod as DataRangeSGBMMethod
 from data_loaders.middlebury import MIDDLEBURY2014_SCENES
 from kstereo.metrics import DEFAULT_QUANTILES, MetricAccumulator, frequency_masks
 from kstereo.types import StereoSample
@@ -67,7 +69,6 @@ __all__ = [
     "MIDDLEBURY_OFFICIAL_TRAIN",
     "PROTOCOL_OPTIONS",
     "REGIONS",
-    "DataRangeSGBMMethod",
     "Protocol",
     "ProtocolEvaluator",
     "eth3d",
@@ -194,11 +195,9 @@ class Protocol:
             (192, None)
         """
         if self.search_from_ndisp:
-            ndisp = meta.get("ndisp", 0)
-            values = ndisp.tolist() if isinstance(ndisp, Tensor) else ndisp
-            largest = max(values, default=0) if isinstance(values, list | tuple) else values
-            if largest and int(largest) > 0:
-                return int(largest)
+            ndisp = frame_ndisp(meta)
+            if ndisp is not None:
+                return ndisp
         return self.search_max
 
     def with_option(self, option: str) -> Protocol:
@@ -399,99 +398,6 @@ def predict_padded(fn: Callable[[Tensor, Tensor], Tensor], left: Tensor, right: 
             f"{tuple(padded_left.shape[-2:])}"
         )
     return unpad(out, pads)
-
-
-# ------------------------------------------------------------------------------ SGBM range from the data
-
-
-class DataRangeSGBMMethod(SGBMMethod):
-    """OpenCV's SGBM searching the disparity range the data and the protocol give, frame by frame.
-
-    Per frame the range is `Protocol.search_disparity`: the scene's ``calib.txt`` ``ndisp``
-    (Middlebury, ETH3D), else the protocol's ``search_max`` (192 for KITTI and Scene Flow), else
-    ``params.num_disparities``; rounded up to a multiple of 16 (`round_up_disparities`) and capped
-    at what the image width allows (`fit_num_disparities`). With ``fixed_range`` the range is
-    ``params.num_disparities`` everywhere (an explicit ``--sgbm num_disparities=N``). `describe`
-    reports the rule and the range of every frame.
-
-    Args:
-        protocol: the protocol whose search rule applies.
-        params: the other SGBM parameters (and the fallback range).
-        name: report name.
-        fixed_range: search ``params.num_disparities`` on every frame.
-
-    Examples:
-        >>> import torch
-        >>> from kstereo.types import StereoSample
-        >>> right = torch.rand(1, 3, 32, 240)
-        >>> s = StereoSample.create(torch.roll(right, 4, -1), right, meta={"ndisp": 100})
-        >>> m = DataRangeSGBMMethod(middlebury("H"))
-        >>> _ = m.predict(s, 0)
-        >>> m.ranges, m.describe()["params"]["num_disparities"]
-        ([112], 112)
-    """
-
-    def __init__(
-        self, protocol: Protocol, params: SGBMParams | None = None, name: str = "sgbm", fixed_range: bool = False
-    ) -> None:
-        super().__init__(params, name)
-        self.protocol = protocol
-        self.fixed_range = fixed_range
-        #: the range searched on each frame so far, in order
-        self.ranges: list[int] = []
-        #: frames whose range was capped by the image width
-        self.capped = 0
-
-    @property
-    def rule(self) -> str:
-        """How the range is chosen, in words (for reports)."""
-        if self.fixed_range:
-            return f"fixed: {self.params.num_disparities} (--sgbm num_disparities)"
-        parts = []
-        if self.protocol.search_from_ndisp:
-            parts.append("calib.txt ndisp of each frame")
-        if self.protocol.search_max is not None:
-            parts.append(f"the protocol's maximum {self.protocol.search_max}")
-        parts.append(f"default {self.params.num_disparities}")
-        return ", else ".join(parts) + "; rounded up to a multiple of 16, capped by the image width"
-
-    def num_disparities(self, sample: StereoSample) -> int:
-        """The range to search on ``sample``."""
-        if self.fixed_range:
-            return self.params.num_disparities
-        wanted = self.protocol.search_disparity(sample.meta)
-        num = self.params.num_disparities if wanted is None else round_up_disparities(wanted)
-        fitted = fit_num_disparities(num, sample.left.shape[-1], self.params)
-        self.capped += fitted < num
-        return fitted
-
-    def predict(
-        self, sample: StereoSample, index: int, pad_multiple: int = 32, return_sequence: bool = False
-    ) -> Prediction:
-        """Match the pair with SGBM over the frame's range and fill its invalid pixels."""
-        num = self.num_disparities(sample)
-        self.ranges.append(num)
-        params = dataclasses.replace(self.params, num_disparities=num)
-        disparity, invalid = sgbm_disparity(sample.left, sample.right, params)
-        return Prediction(disparity, invalid)
-
-    def describe(self) -> dict[str, Any]:
-        """Name, weights, parameters, the range rule, the range of every frame, how many were capped.
-
-        ``params["num_disparities"]`` is the range searched if it was the same on every frame, else ``"min-max"``.
-        """
-        info = super().describe()
-        params = dict(info["params"])
-        used = sorted(set(self.ranges))
-        if used:
-            params["num_disparities"] = used[0] if len(used) == 1 else f"{used[0]}-{used[-1]}"
-        info.update(
-            params=params,
-            search_range=self.rule,
-            num_disparities_per_frame=list(self.ranges),
-            frames_capped_by_width=self.capped,
-        )
-        return info
 
 
 # ----------------------------------------------------------------------------------------- evaluator

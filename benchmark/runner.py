@@ -573,14 +573,16 @@ def _description(method: Method, described: Sequence[dict[str, Any]], frames: Se
     A method whose description depends on the frames it saw (e.g. the range searched on each frame)
     gives different ones in different processes. It may define
     ``merge_descriptions(descriptions, frames)``, called with each process's `describe` and the
-    frame indices that process evaluated; without it, rank 0's description is kept and every
-    process's is listed under ``"per_process"``, so that nothing is silently lost.
+    frame indices that process evaluated whenever several processes ran, even where their
+    descriptions are equal (two processes that each searched ``[192, 192]`` describe 4 frames, not 2).
+    Without it, equal descriptions are one; different ones keep rank 0's, with every process's listed
+    under ``"per_process"``, so that nothing is silently lost.
     """
+    merge = getattr(method, "merge_descriptions", None)
+    if len(described) > 1 and callable(merge):
+        return dict(merge(list(described), [list(f) for f in frames]))
     if all(d == described[0] for d in described):
         return dict(described[0])
-    merge = getattr(method, "merge_descriptions", None)
-    if callable(merge):
-        return dict(merge(list(described), [list(f) for f in frames]))
     return {**described[0], "per_process": list(described)}
 
 

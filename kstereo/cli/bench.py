@@ -1,8 +1,10 @@
 """``kstereo bench``: evaluate methods on a dataset under its protocol and print a comparison table.
 
-With no arguments it runs OpenCV's SGBM on the embedded Middlebury "Motorcycle" pair (no
-download) and prints the Markdown table. Methods are ``sgbm``, registry models (random weights
-unless a checkpoint is given: the table's ``weights`` column says so), kstereo checkpoints
+With no arguments it runs OpenCV's SGBM and every model that ships trained weights
+(``kstereo.models.list_pretrained``: ``raft_stereo_small`` and ``wavelet_raft_small``) on the embedded
+Middlebury "Motorcycle" pair (no download) and prints the Markdown table. Methods are ``sgbm``,
+registry models (their shipped weights where they have some, else random weights: the table's
+``weights`` column says which), kstereo checkpoints
 (``.safetensors``) and official RAFT-Stereo checkpoints (``.pth``), or folders of predictions.
 
 Examples::
@@ -56,8 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="METHOD",
-        help="methods: sgbm and/or registry model names (random weights), e.g. sgbm raft_stereo wavelet_raft "
-        "(default: sgbm); NAME=METHOD names one",
+        help="methods: sgbm and/or registry model names (shipped trained weights where they have some, else "
+        "random weights), e.g. sgbm raft_stereo_small wavelet_raft_small (default: sgbm and every model with "
+        "shipped weights); NAME=METHOD names one",
     )
     source.add_argument(
         "--predictions",
@@ -157,21 +160,12 @@ def _scene_list(words: list[str]) -> list[str]:
     return words
 
 
-def _sgbm_methods(methods: list[Any], protocol: Any, words: list[str]) -> list[Any]:
-    """Replace plain SGBM methods by `DataRangeSGBMMethod`, with the ``--sgbm`` overrides."""
+def _sgbm_options(words: list[str]) -> dict[str, Any]:
+    """`make_method`'s SGBM keywords from the ``--sgbm`` words (an explicit ``num_disparities`` fixes the range)."""
     from benchmark.baselines import parse_sgbm_overrides, sgbm_params
-    from benchmark.methods import SGBMMethod
-    from benchmark.protocols import DataRangeSGBMMethod
 
     overrides = parse_sgbm_overrides(words)
-    if words and not any(type(m) is SGBMMethod for m in methods):
-        raise CLIError("--sgbm sets the parameters of the sgbm method: add --methods sgbm")
-    params = sgbm_params(overrides)
-    fixed = "num_disparities" in overrides
-    return [
-        DataRangeSGBMMethod(protocol, params, m.name, fixed_range=fixed) if type(m) is SGBMMethod else m
-        for m in methods
-    ]
+    return {"sgbm_params": sgbm_params(overrides), "fixed_range": "num_disparities" in overrides}
 
 
 def _submit(args: argparse.Namespace, dataset: Any, methods: list[Any], protocol: Any, device: Any) -> int:
@@ -195,7 +189,7 @@ def _submit(args: argparse.Namespace, dataset: Any, methods: list[Any], protocol
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
-    from benchmark.methods import Method, PredictionsMethod, make_method
+    from benchmark.methods import DataRangeSGBMMethod, Method, PredictionsMethod, make_method
     from benchmark.protocols import get_protocol
 
     if args.iters is not None and args.iters < 1:
@@ -226,12 +220,21 @@ def run(args: argparse.Namespace) -> int:
     distributed = args.distributed or _world_size() > 1
     if args.distributed and "WORLD_SIZE" not in os.environ:
         raise CLIError("--distributed runs under torchrun: torchrun --nproc-per-node N -m kstereo bench ...")
+    sgbm = {"protocol": protocol, **_sgbm_options(args.sgbm)}  # SGBM searches the range the protocol gives
+
+    def build(name: str | None, spec: str) -> Method:
+        return make_method(spec, args.iters, name, **(sgbm if spec == "sgbm" else {}))
+
     if args.predictions:
         methods: list[Method] = [PredictionsMethod(spec, name) for name, spec in map(_named, args.predictions)]
     else:
-        default = [] if args.checkpoint else ["sgbm"]
-        methods = [make_method(spec, args.iters, name) for name, spec in map(_named, args.methods or default)]
-    methods += [make_method(spec, args.iters, name) for name, spec in map(_named, args.checkpoint)]
+        from kstereo.models import list_pretrained
+
+        default = [] if args.checkpoint else ["sgbm", *list_pretrained()]
+        methods = [build(name, spec) for name, spec in map(_named, args.methods or default)]
+    methods += [build(name, spec) for name, spec in map(_named, args.checkpoint)]
+    if args.sgbm and not any(isinstance(m, DataRangeSGBMMethod) for m in methods):
+        raise CLIError("--sgbm sets the parameters of the sgbm method: add --methods sgbm")
     names = [m.name for m in methods]
     if len(set(names)) != len(names):
         raise CLIError(
@@ -239,7 +242,6 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.convergence and not any(m.iterative for m in methods):
         raise CLIError("--convergence needs a learned model (a registry name or --checkpoint)")
-    methods = _sgbm_methods(methods, protocol, args.sgbm)
     if args.convergence:
         protocol = protocol.with_regions("high", "low")
     dataset = _load_dataset(protocol, args.root)

@@ -17,13 +17,13 @@ from benchmark.baselines import (
     round_up_disparities,
     sgbm_params,
 )
-from benchmark.methods import SGBMMethod
-from benchmark.protocols import DataRangeSGBMMethod, get_protocol, middlebury
-from benchmark.runner import run_benchmark
+from benchmark.methods import DataRangeSGBMMethod, SGBMMethod, make_method
+from benchmark.protocols import Protocol, get_protocol, middlebury
+from benchmark.runner import BenchmarkResult, _evaluate_shard, _merge_shards, _Processes, _Shard, run_benchmark
 from data_loaders import get_dataset, write_fake_layout
 from data_loaders.synthetic import render_scene
 from kstereo.cli import main
-from kstereo.types import StereoSample
+from kstereo.types import StereoSample, collate_samples
 
 
 def test_middlebury_f_scene_gets_its_calib_range(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -141,3 +141,132 @@ def test_default_motorcycle_run_is_unchanged(capsys: pytest.CaptureFixture[str])
         "num_disparities=64" in out
         and "Protocol `motorcycle`: learned models' inputs padded to a multiple of 32" in out
     )
+
+
+def _frame(ndisp: int | None = None, width: int = 240, scene: str = "") -> StereoSample:
+    """An unbatched 16-px-high pair shifted by 4 px, with ``meta["ndisp"]`` when given."""
+    right = torch.rand(3, 16, width, generator=torch.Generator().manual_seed(width))
+    meta: dict[str, object] = {"scene": scene} if ndisp is None else {"scene": scene, "ndisp": ndisp}
+    return StereoSample.create(torch.roll(right, 4, -1), right, torch.full((1, 16, width), 4.0), meta=meta)
+
+
+def _pair(ndisp: int | None = None, width: int = 240) -> StereoSample:
+    return collate_samples([_frame(ndisp, width)])
+
+
+class TestMakeMethod:
+    """`make_method("sgbm")` is the data-range SGBM, with or without a protocol."""
+
+    def test_protocol_range(self) -> None:
+        m = make_method("sgbm", protocol=middlebury("F"))
+        m.predict(_pair(100), 0)
+        m.predict(_pair(140), 1)
+        info = m.describe()
+        assert info["num_disparities_per_frame"] == [round_up_disparities(100), round_up_disparities(140)] == [112, 144]
+        assert info["params"]["num_disparities"] == "112-144" and "calib.txt ndisp" in info["search_range"]
+        kitti = make_method("sgbm", protocol=get_protocol("kitti2015"))
+        kitti.predict(_pair(100), 0)  # KITTI's rule is its 192 (capped: 240 px leave room for 224)
+        assert kitti.describe()["num_disparities_per_frame"] == [192]
+
+    def test_without_protocol_meta_ndisp_else_params(self) -> None:
+        m = make_method("sgbm")
+        for sample in (_pair(100), _pair(), _pair(0)):
+            m.predict(sample, 0)
+        info = m.describe()
+        assert info["num_disparities_per_frame"] == [112, 64, 64]  # ndisp 100; none; 0 (no calib.txt)
+        assert info["search_range"].startswith("calib.txt ndisp of each frame, else default 64")
+        wide = make_method("sgbm", sgbm_params=SGBMParams(num_disparities=96))
+        wide.predict(_pair(), 0)
+        assert wide.describe()["num_disparities_per_frame"] == [96]
+
+    def test_options(self) -> None:
+        fixed = make_method("sgbm", 8, "classic", protocol=middlebury("F"), fixed_range=True)
+        fixed.predict(_pair(140), 0)
+        assert fixed.name == "classic" and fixed.describe()["num_disparities_per_frame"] == [64]
+        with pytest.raises(ValueError, match="apply to 'sgbm' only"):
+            make_method("raft_stereo", sgbm_params=SGBMParams())
+        assert make_method("raft_stereo", protocol=middlebury("F")).weights == "random"  # the protocol is harmless
+
+    def test_old_home_still_imports(self) -> None:
+        from benchmark import protocols
+
+        assert protocols.DataRangeSGBMMethod is DataRangeSGBMMethod
+
+
+class TestMergeDescriptions:
+    """Distributed runs: each process describes its own frames; the merge puts them back in dataset order."""
+
+    def test_global_order(self) -> None:
+        m = DataRangeSGBMMethod(middlebury("F"))
+        base = m.describe()
+        rank0 = {**base, "params": {**base["params"], "num_disparities": "80-112"}}
+        rank0.update(num_disparities_per_frame=[112, 80, 96], frames_capped_by_width=1)
+        rank1 = {**base, "params": {**base["params"], "num_disparities": "48-144"}}
+        rank1.update(num_disparities_per_frame=[144, 48], frames_capped_by_width=2)
+        merged = m.merge_descriptions([rank0, rank1], [[0, 2, 4], [1, 3]])
+        assert merged["num_disparities_per_frame"] == [112, 144, 80, 48, 96]
+        assert merged["frames_capped_by_width"] == 3
+        assert merged["params"] == {**base["params"], "num_disparities": "48-144"}
+        assert merged["search_range"] == base["search_range"] and "per_process" not in merged
+        same = {**rank0, "params": {**base["params"], "num_disparities": 112}, "num_disparities_per_frame": [112]}
+        assert m.merge_descriptions([same, same], [[0], [1]])["params"]["num_disparities"] == 112
+
+    def test_ranges_that_do_not_match_the_frames_are_kept_per_process(self) -> None:
+        m = DataRangeSGBMMethod(middlebury("F"))
+        ranks = [{**m.describe(), "num_disparities_per_frame": r} for r in ([112, 80, 64], [96])]
+        merged = m.merge_descriptions(ranks, [[0, 2], [1]])  # rank 0 searched 3 ranges on 2 frames
+        assert merged["per_process"] == ranks and merged["num_disparities_per_frame"] == [112, 80, 64]
+
+    @pytest.mark.parametrize("ndisp", [[100, 40, 70, 20, 130], [100, 100, 100, 100]])
+    def test_two_simulated_processes_describe_like_one(self, ndisp: list[int]) -> None:
+        """The runner's merge of 2 ranks (run in turn here, no process group) against one process.
+
+        With 4 equal frames both ranks describe ``[112, 112]``: equal descriptions must still be merged.
+        """
+        protocol = middlebury("F")
+        frames = [_frame(n, width=160, scene=f"s{i}") for i, n in enumerate(ndisp)]
+        single = run_benchmark(frames, [make_method("sgbm", protocol=protocol)], protocol, progress=False)
+        merged = _run_as_processes(frames, protocol, world=2)
+        keep = ("time_median_s", "time_mean_s", "peak_memory_mb")
+        one, two = ({k: v for k, v in r.summary["methods"][0].items() if k not in keep} for r in (single, merged))
+        assert two == one and "per_process" not in two
+        assert one["num_disparities_per_frame"] == [round_up_disparities(n) for n in ndisp]
+
+
+class _Gathered:
+    """`_Processes` for rank 0 of a run whose shards were all evaluated in this process."""
+
+    def __init__(self, shards: list[_Shard]) -> None:
+        self.rank, self.world, self.shards = 0, len(shards), shards
+
+    def all_gather(self, obj: object) -> list[_Shard]:
+        return self.shards
+
+    def gather(self, obj: object) -> list[object]:
+        return [(s.pictures, s.files) for s in self.shards]
+
+
+def _run_as_processes(frames: list[StereoSample], protocol: Protocol, world: int) -> BenchmarkResult:
+    """Each rank's shard with its own copy of the method (as separate processes have), then the merge."""
+    n = len(frames)
+    shards = []
+    for rank in range(world):
+        method = make_method("sgbm", protocol=protocol)
+        shards.append(
+            _evaluate_shard(
+                frames,
+                [method],
+                protocol,
+                _Processes(rank, world),
+                n,
+                None,
+                False,
+                None,
+                False,
+                False,
+                0,
+                {"disable": True},
+            )
+        )
+    result, _ = _merge_shards(_Gathered(shards), shards[0], [method], protocol, None, n, False)  # type: ignore[arg-type]
+    return result
