@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="torchscript",
         help="torch.onnx exporter (default %(default)s; dynamo needs onnxscript)",
     )
+    parser.add_argument(
+        "--device", default="cpu", help="torch device the model is traced on: cpu (default), cuda, auto, ..."
+    )
     parser.add_argument("--no-verify", action="store_true", help="do not compare onnxruntime with PyTorch")
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing output file (never the checkpoint read)"
@@ -66,10 +69,11 @@ def _check_output(output: Path, args: argparse.Namespace) -> None:
 
 
 def _load_model(args: argparse.Namespace) -> Any:
-    from kstereo.models import load_model
+    from kstereo.models import list_pretrained, load_model
 
     source = args.official or args.checkpoint
-    model = load_model(source or args.model or "raft_stereo").eval()
+    name = args.model or "raft_stereo"
+    model = load_model(source or name, pretrained=not source and name in list_pretrained()).eval()
     if source and args.model is not None and model.model_name != args.model:
         raise CLIError(f"{source} holds a {model.model_name!r} model, not {args.model!r}")
     if model.weights_info == "random":
@@ -90,10 +94,12 @@ def run(args: argparse.Namespace) -> int:
     if args.iters is not None and args.iters < 1:
         raise CLIError(f"--iters must be at least 1, got {args.iters}")
 
+    from kstereo.cli._device import parse_device
     from kstereo.export import DEFAULT_OPSET, export_onnx, require_onnx
 
+    device = parse_device(args.device)
     require_onnx(runtime=not args.no_verify, exporter=args.exporter)  # before the slow part
-    model = _load_model(args)
+    model = _load_model(args).to(device)
     iters = args.iters if args.iters is not None else int(model.config.iters)
     result = export_onnx(
         model,

@@ -24,12 +24,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, help="output file: .pfm, .npy or .png (KITTI 16-bit)")
     source = parser.add_mutually_exclusive_group()
     source.add_argument(
-        "--model", default="raft_stereo", help="registry model name, random weights (default %(default)s)"
+        "--model",
+        default=None,
+        help="registry model name: its shipped trained weights where it has some (`kstereo info` lists them), "
+        "random weights otherwise (default: wavelet_raft_small when its weights ship, else raft_stereo)",
     )
     source.add_argument("--checkpoint", help="a kstereo checkpoint (.safetensors)")
     source.add_argument("--official", help="an official RAFT-Stereo checkpoint (.pth)")
     parser.add_argument("--iters", type=int, default=None, help="update iterations (default: the model's)")
-    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default %(default)s)")
+    parser.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N, auto, ...")
     parser.add_argument("--no-preview", action="store_true", help="do not write the colour preview PNG")
     parser.add_argument(
         "--overwrite",
@@ -82,9 +85,12 @@ def check_targets(
 
 
 def _load_model(args: argparse.Namespace) -> Any:
-    from kstereo.models import load_model
+    from kstereo.models import list_pretrained, load_model
 
-    model = load_model(args.official or args.checkpoint or args.model).eval()
+    source = args.official or args.checkpoint
+    if args.model is None:
+        args.model = "wavelet_raft_small" if "wavelet_raft_small" in list_pretrained() else "raft_stereo"
+    model = load_model(source or args.model, pretrained=not source and args.model in list_pretrained()).eval()
     if model.weights_info == "random":
         note = f"kstereo predict: note: {args.model!r} has random weights (pass --checkpoint or --official)"
         print(note, file=sys.stderr)
@@ -105,6 +111,10 @@ def run(args: argparse.Namespace) -> int:
     inputs += [("checkpoint", args.checkpoint), ("checkpoint", args.official)]
     check_targets(targets, inputs, args.overwrite)
 
+    from kstereo.cli._device import parse_device
+
+    device = parse_device(args.device)
+
     import numpy as np
     import torch
 
@@ -117,9 +127,9 @@ def run(args: argparse.Namespace) -> int:
             f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} ({args.left}) "
             f"vs {right.shape[-1]}x{right.shape[-2]} ({args.right})"
         )
-    model = _load_model(args).to(args.device)
+    model = _load_model(args).to(device)
     with torch.inference_mode():
-        out = model(left[None].to(args.device), right[None].to(args.device), iters=args.iters)
+        out = model(left[None].to(device), right[None].to(device), iters=args.iters)
     disparity = out.disparity[0, 0].float().cpu().numpy()
 
     suffix = output.suffix.lower()

@@ -11,12 +11,12 @@ Usage (shell):
     kstereo train --resume runs/sf                       # continue exactly where it stopped
     torchrun --nproc_per_node 2 -m kstereo train ...     # distributed (NCCL on GPUs, gloo on CPUs)
 
-A recipe (:mod:`kstereo.training.recipes`: ``paper``, ``small``, ``smoke``) is a set of defaults;
+A recipe ([`kstereo.training.recipes`][kstereo.training.recipes]: ``paper``, ``small``, ``smoke``) is a set of defaults;
 flags given explicitly override them. Without ``--recipe`` the ``small`` one is taken on a machine
 without CUDA and ``paper`` where a CUDA device is present; the first line of output names the recipe
 and its model, batch, crop, iterations and steps. Without ``--data`` it trains on the synthetic
 generator. The datasets, their augmentation and the validation are built by
-:mod:`kstereo.cli.train_data` and handed to the :class:`~kstereo.training.Trainer`.
+[`kstereo.cli.train_data`][kstereo.cli.train_data] and handed to the [`Trainer`][kstereo.training.engine.Trainer].
 
 Keeping the work: a checkpoint is written every ``--save-every`` steps and every
 ``--save-every-minutes`` minutes (30), and on Ctrl-C or SIGTERM at the next step boundary, after
@@ -104,13 +104,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="training datasets with optional mixing weights, e.g. sceneflow:data/sf kitti2015:data/k15@2; "
         "none: the synthetic generator",
     )
-    run.add_argument("--steps", type=int, help="optimizer steps (paper 200000, small 20000)")
+    run.add_argument("--steps", type=int, help="optimizer steps (paper 200000, small 1200)")
     run.add_argument("--batch-size", type=int, help="global batch size over all processes (paper 8, small 4)")
     run.add_argument(
-        "--crop", type=int, nargs=2, metavar=("H", "W"), help="training crop (paper 320 736, small 192 384)"
+        "--crop", type=int, nargs=2, metavar=("H", "W"), help="training crop (paper 320 736, small 128 256)"
     )
-    run.add_argument("--iters", type=int, help="update iterations in training (paper 22, small 12)")
-    run.add_argument("--lr", type=float, help="peak learning rate of the one-cycle schedule (default 2e-4)")
+    run.add_argument("--iters", type=int, help="update iterations in training (paper 22, small 8)")
+    run.add_argument("--lr", type=float, help="peak learning rate of the one-cycle schedule (paper 2e-4, small 4e-4)")
     run.add_argument("--weight-decay", type=float, help="AdamW weight decay (default 1e-5)")
     run.add_argument("--clip", type=float, help="gradient clipping threshold (default 1.0; 0 disables)")
     run.add_argument("--clip-mode", choices=("norm", "value"), help="clip the global norm or each value")
@@ -129,7 +129,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ops.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its newest intact checkpoint")
     ops.add_argument("--workers", type=int, help="data-loading processes (default 0)")
     ops.add_argument("--log-every", type=int, help="steps between log records (default 100)")
-    ops.add_argument("--save-every", type=int, help="steps between checkpoints (paper 5000, small 1000)")
+    ops.add_argument("--save-every", type=int, help="steps between checkpoints (paper 5000, small 100)")
     ops.add_argument(
         "--save-every-minutes",
         type=float,
@@ -215,9 +215,10 @@ def _flags_given(args: argparse.Namespace, names: dict[str, str]) -> list[str]:
 def build_config(args: argparse.Namespace) -> tuple[Any, str, bool]:
     """The run's config, folder and whether it resumes, from parsed arguments.
 
-    A fresh run starts from its recipe (``--recipe``, else :func:`kstereo.training.recipes.default_recipe`)
-    and the flags given override its fields. A resumed run takes the configuration saved in its
-    newest intact checkpoint (or, stopped before its first checkpoint, in its ``config.json``).
+    A fresh run starts from its recipe (``--recipe``, else
+    [`kstereo.training.recipes.default_recipe`][kstereo.training.recipes.default_recipe]) and the flags given override
+    its fields. A resumed run takes the configuration saved in its newest intact checkpoint (or, stopped before its
+    first checkpoint, in its ``config.json``).
 
     Raises:
         CLIError: for run options given with ``--resume``, ``--out`` and ``--resume`` together, an

@@ -1,24 +1,23 @@
 """Named, frozen training recipes: ``paper``, ``small`` and ``smoke``.
 
-A recipe is a set of :class:`~kstereo.training.config.TrainConfig` defaults under a name;
+A recipe is a set of [`TrainConfig`][kstereo.training.config.TrainConfig] defaults under a name;
 ``kstereo train --recipe NAME`` starts from them and every flag given explicitly overrides its field
 (``--model-opt`` entries are merged into the recipe's model options, which are dropped when
 ``--model`` names another model than the recipe's). The run's ``config.json`` records the name
 (``TrainConfig.recipe``) and ``kstereo train`` prints it, with the model, batch, crop, iterations
 and steps, on its first line.
 
-=========  ==================================================================================
-``paper``  the paper's recipe, :class:`TrainConfig`'s defaults: ``wavelet_raft``, batch 8, 320x736
-           crops, 22 iterations, 200k steps, AdamW (lr 2e-4 one-cycle, weight decay 1e-5, clip 1).
-           Needs a GPU: its step does not fit in a 24 GiB CPU machine.
-``small``  ``wavelet_raft_small``, batch 4, 192x384 crops, 12 iterations, 20k steps, AdamW as the
-           paper's; on the synthetic scenes unless ``--data`` is given. Fits a CPU machine.
-``smoke``  a narrowed ``wavelet_raft`` (32 channels) for 4 steps at batch 2 on 32x64 crops with 2
-           iterations: a run of seconds that exercises every part of the engine.
-=========  ==================================================================================
+- ``paper``: the paper's recipe, `TrainConfig`'s defaults: ``wavelet_raft``, batch 8, 320x736 crops,
+  22 iterations, 200k steps, AdamW (lr 2e-4 one-cycle, weight decay 1e-5, clip 1). Needs a GPU: its
+  step does not fit in a 24 GiB CPU machine.
+- ``small``: ``wavelet_raft_small``, batch 4, 128x256 crops, 8 iterations, 1200 steps, AdamW (lr 4e-4
+  one-cycle, 5 % warm-up); on the synthetic scenes unless ``--data`` is given. The recipe of the
+  shipped small models: about 3 CPU-hours per model on a 2-core CPU machine.
+- ``smoke``: a narrowed ``wavelet_raft`` (32 channels) for 4 steps at batch 2 on 32x64 crops with 2
+  iterations: a run of seconds that exercises every part of the engine.
 
 Without ``--recipe``, ``kstereo train`` takes ``small`` on a machine without CUDA and ``paper`` where
-a CUDA device is present (:func:`default_recipe`).
+a CUDA device is present ([`default_recipe`][kstereo.training.recipes.default_recipe]).
 """
 
 from __future__ import annotations
@@ -52,18 +51,18 @@ def _thaw(value: Any) -> Any:
 
 @dataclass(frozen=True)
 class Recipe:
-    """A named set of :class:`TrainConfig` defaults (read-only).
+    """A named set of [`TrainConfig`][kstereo.training.config.TrainConfig] defaults (read-only).
 
     Attributes:
         name: the recipe's name.
         description: one line on what it is for.
-        defaults: :class:`TrainConfig` field values (a read-only mapping).
+        defaults: [`TrainConfig`][kstereo.training.config.TrainConfig] field values (a read-only mapping).
 
     Examples:
         >>> r = get_recipe("small")
         >>> cfg = r.config(steps=10)
         >>> cfg.model, cfg.batch_size, cfg.crop_size, cfg.train_iters, cfg.steps, cfg.recipe
-        ('wavelet_raft_small', 4, (192, 384), 12, 10, 'small')
+        ('wavelet_raft_small', 4, (128, 256), 8, 10, 'small')
     """
 
     name: str
@@ -79,17 +78,17 @@ class Recipe:
 
     @property
     def model(self) -> str:
-        """The recipe's model (the :class:`TrainConfig` default when it names none)."""
+        """The recipe's model (the [`TrainConfig`][kstereo.training.config.TrainConfig] default when it names none)."""
         return str(self.defaults.get("model", TrainConfig.model))
 
     def config(self, **overrides: Any) -> TrainConfig:
-        """The recipe's :class:`TrainConfig`, with ``overrides`` on top and ``recipe`` set to its name.
+        """The recipe's `TrainConfig`, with ``overrides`` on top and ``recipe`` set to its name.
 
         ``model_options`` given in ``overrides`` are merged into the recipe's, unless ``model``
         names another model, whose options the recipe's would not fit: then they replace them.
 
         Raises:
-            ValueError: for a field value out of range (from :class:`TrainConfig`).
+            ValueError: for a field value out of range (from [`TrainConfig`][kstereo.training.config.TrainConfig]).
         """
         values = {k: _thaw(v) for k, v in self.defaults.items()}
         options = dict(values.get("model_options", {}))
@@ -132,18 +131,18 @@ RECIPES: Mapping[str, Recipe] = MappingProxyType(
         ),
         "small": Recipe(
             "small",
-            "a small Wavelet-RAFT for one CPU machine (batch 4, 192x384, 12 iterations, 20k steps)",
+            "the shipped small models' recipe, for one CPU machine (batch 4, 128x256, 8 iterations, 1200 steps)",
             {
                 "model": "wavelet_raft_small",
                 "batch_size": 4,
-                "crop_size": (192, 384),
-                "train_iters": 12,
-                "steps": 20_000,
-                "lr": 2e-4,
+                "crop_size": (128, 256),
+                "train_iters": 8,
+                "steps": 1200,
+                "lr": 4e-4,
                 "weight_decay": 1e-5,
                 "betas": (0.9, 0.999),
                 "eps": 1e-8,
-                "pct_start": 0.01,
+                "pct_start": 0.05,
                 "div_factor": 25.0,
                 "final_div_factor": 1e4,
                 "clip": 1.0,
@@ -151,8 +150,8 @@ RECIPES: Mapping[str, Recipe] = MappingProxyType(
                 "freeze_bn": True,
                 "gamma": 0.9,
                 "max_disp": 192.0,
-                "save_every": 1000,
-                "log_every": 50,
+                "save_every": 100,
+                "log_every": 10,
             },
         ),
         "smoke": Recipe(
@@ -230,7 +229,7 @@ def default_recipe(device: str = "auto") -> tuple[str, str]:
 
 
 def describe_config(config: TrainConfig) -> str:
-    """``"wavelet_raft_small, batch 4, 192x384, 12 iterations, 20000 steps"``.
+    """``"wavelet_raft_small, batch 4, 128x256, 8 iterations, 1200 steps"``.
 
     Examples:
         >>> describe_config(get_recipe("paper").config())

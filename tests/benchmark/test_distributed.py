@@ -81,7 +81,7 @@ def test_two_gloo_processes_match_one_process(tmp_path: Path) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m"]
     multi = subprocess.run(
-        [*torchrun, "kstereo", *argv, "--out", str(tmp_path / "two")],
+        [*torchrun, "kstereo.cli", *argv, "--out", str(tmp_path / "two")],  # the form; -m kstereo is the same
         env=env,
         capture_output=True,
         text=True,

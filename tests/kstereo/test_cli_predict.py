@@ -159,3 +159,21 @@ def test_existing_outputs_need_overwrite(constant_checkpoint, tmp_path, capsys):
     assert np.load(out).shape == (32, 48) and (tmp_path / "d.preview.png").read_bytes() != b"previous"
     (tmp_path / "dir.pfm").mkdir()
     _assert_fails(["predict", left, right, *ck, "-o", str(tmp_path / "dir.pfm"), "--overwrite"], capsys, "is a folder")
+
+
+@pytest.mark.parametrize("command", ["predict", "export"])
+def test_an_unavailable_device_is_one_line_and_exit_2(command, constant_checkpoint, tmp_path, monkeypatch, capsys):
+    """``--device cuda:0`` without a CUDA device: one line naming the flag, exit 2, nothing written."""
+    monkeypatch.setattr(torch.backends.cuda, "is_built", lambda: True)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    left, right = _write_pair(tmp_path, 32, 48)
+    ck = ["--checkpoint", str(constant_checkpoint)]
+    if command == "predict":
+        argv = ["predict", left, right, *ck, "-o", str(tmp_path / "o.pfm"), "--device", "cuda:0"]
+    else:
+        argv = ["export", *ck, "-o", str(tmp_path / "m.onnx"), "--device", "cuda:0", "--no-verify"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    expected = "--device cuda:0: no CUDA device is available on this machine; use --device cpu (or auto)"
+    assert err == f"kstereo {command}: error: {expected}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.png", "r.png"]

@@ -116,7 +116,7 @@ def test_no_arguments_takes_a_recipe_that_fits_the_machine(tmp_path, capsys, mon
     first = capsys.readouterr().out.splitlines()[0]
     assert first == (
         "kstereo train: recipe small (no --recipe given; CPU): "
-        "wavelet_raft_small, batch 4, 192x384, 12 iterations, 20000 steps"
+        "wavelet_raft_small, batch 4, 128x256, 8 iterations, 1200 steps"
     )
     assert fitted[-1].recipe == "small" and fitted[-1].model == "wavelet_raft_small"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)

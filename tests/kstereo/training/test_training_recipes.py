@@ -14,9 +14,9 @@ def test_the_named_recipes():
     assert (small.model, small.batch_size, small.crop_size, small.train_iters, small.steps) == (
         "wavelet_raft_small",
         4,
-        (192, 384),
-        12,
-        20_000,
+        (128, 256),
+        8,
+        1200,
     )
     assert small.data == () and small.recipe == "small"  # the synthetic scenes
     smoke = get_recipe("smoke").config()
@@ -30,8 +30,10 @@ def test_paper_is_todays_defaults():
     assert (paper.batch_size, paper.crop_size, paper.train_iters, paper.steps) == (8, (320, 736), 22, 200_000)
     assert paper.lr == 2e-4 and paper.model == "wavelet_raft"
     small = get_recipe("small").config()
-    for name in ("lr", "weight_decay", "betas", "eps", "pct_start", "div_factor", "final_div_factor", "clip", "gamma"):
+    for name in ("weight_decay", "betas", "eps", "div_factor", "final_div_factor", "clip", "gamma"):
         assert getattr(small, name) == getattr(paper, name), name  # AdamW as the paper's
+    # a short schedule: twice the peak rate, a longer warm-up share
+    assert (small.lr, small.pct_start) == (4e-4, 0.05)
 
 
 def test_recipes_are_frozen():
@@ -78,7 +80,7 @@ def test_default_recipe(monkeypatch):
 
 def test_describe():
     assert describe_config(get_recipe("small").config()) == (
-        "wavelet_raft_small, batch 4, 192x384, 12 iterations, 20000 steps"
+        "wavelet_raft_small, batch 4, 128x256, 8 iterations, 1200 steps"
     )
 
 
