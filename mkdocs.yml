@@ -2,57 +2,90 @@ site_name: kstereo
 site_description: Differentiable, composable stereo matching (Kornia-style), RAFT-Stereo, Wavelet-RAFT and a benchmark harness.
 docs_dir: docs
 strict: true
+# The site renders anywhere: opened from disk (file://) or from any static server, with no network.
+# Links name page.html rather than a folder (the offline plugin below sets this too); MathJax is
+# bundled from a Python package (docs/hooks/bundle_mathjax.py); fonts are the system's.
+use_directory_urls: false
+# Dead links and anchors are warnings, which --strict (strict: true) turns into errors.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+exclude_docs: |
+  hooks/
+hooks:
+  - docs/hooks/bundle_mathjax.py
 nav:
   - Home: index.md
-  - Conventions: conventions.md
-  - Architecture: architecture.md
+  # Diataxis: tutorials (learning), how-to guides (tasks), explanation (understanding), reference.
   - Tutorials:
       - Datasets: tutorials/datasets.md
       - Benchmarking: tutorials/benchmarking.md
       - Training: tutorials/training.md
       - Compose your own model: tutorials/compose.md
-  - Models:
-      - Registry, RAFT-Stereo, official checkpoints: api/models.md
-      - Wavelet-RAFT: api/wavelet_raft.md
-      - Checkpoints: api/checkpoint.md
-      - Command line: api/cli.md
-      - ONNX export: api/export.md
-  - Components:
-      - Samples and outputs: api/types.md
-      - Haar wavelets: api/wavelets.md
-      - Encoders: api/encoders.md
-      - High-frequency extractor: api/high_frequency.md
-      - Correlation: api/correlation.md
-      - Frequency attention (IFA): api/attention.md
-      - Update operators: api/update.md
-      - HP-LSTM: api/hp_lstm.md
-      - Upsampling and padding: api/upsample.md
-      - Augmentation: api/augmentation.md
-      - Losses: api/losses.md
-      - Metrics: api/metrics.md
-      - Training: api/training.md
-  - Data loaders:
-      - Overview: api/data_loaders.md
-      - File formats: api/data_loaders_formats.md
-      - Synthetic scenes: api/data_loaders_synthetic.md
-      - Scene Flow: api/data_loaders_sceneflow.md
-      - KITTI: api/data_loaders_kitti.md
-      - ETH3D: api/data_loaders_eth3d.md
-      - Middlebury: api/data_loaders_middlebury.md
-      - Motorcycle: api/data_loaders_motorcycle.md
-      - Fake layouts: api/data_loaders_fake_layouts.md
-  - Benchmark:
-      - Overview: api/benchmark.md
-      - Protocols: api/benchmark_protocols.md
-      - Baselines: api/benchmark_baselines.md
-      - Methods: api/benchmark_methods.md
-      - Prediction folders: api/benchmark_predictions.md
-      - Reports: api/benchmark_report.md
-      - Error maps: api/benchmark_visualize.md
-      - Convergence: api/benchmark_convergence.md
-      - Speed and memory: api/speed.md
+  - How-to guides:
+      - Disparity and depth of a pair: how-to/predict.md
+      - Use the official RAFT-Stereo weights: how-to/official_checkpoints.md
+      - Measure the frequency convergence: how-to/convergence.md
+  - Explanation:
+      - Stereo matching in one page: explanation/stereo_matching.md
+      - The idea of the paper: explanation/paper.md
+      - Wavelet-RAFT, paper to code: explanation/wavelet_raft.md
+      - The iterative frequency adapter: explanation/ifa.md
+      - The HP-LSTM: explanation/hp_lstm.md
+      - Architecture of the library: architecture.md
+      - Results:
+          - Speed and memory: results/speed.md
+          # - Reproduction: reproduction.md    (add once docs/reproduction.md exists: --strict fails on a missing nav page)
+  - Reference:
+      - Conventions: conventions.md
+      - Glossary: glossary.md
+      - Citation: citation.md
+      - Models:
+          - Registry, RAFT-Stereo, official checkpoints: api/models.md
+          - Wavelet-RAFT: api/wavelet_raft.md
+          - IGEV-Stereo, Wavelet-IGEV: api/igev_stereo.md
+          - Checkpoints: api/checkpoint.md
+          - Command line: api/cli.md
+          - ONNX export: api/export.md
+      - Components:
+          - Samples and outputs: api/types.md
+          - Haar wavelets: api/wavelets.md
+          - Encoders: api/encoders.md
+          - High-frequency extractor: api/high_frequency.md
+          - Correlation: api/correlation.md
+          - Frequency attention (IFA): api/attention.md
+          - Update operators: api/update.md
+          - HP-LSTM: api/hp_lstm.md
+          - Upsampling and padding: api/upsample.md
+          - Augmentation: api/augmentation.md
+          - Losses: api/losses.md
+          - Metrics: api/metrics.md
+          - Training: api/training.md
+      - Data loaders:
+          - Overview: api/data_loaders.md
+          - File formats: api/data_loaders_formats.md
+          - Synthetic scenes: api/data_loaders_synthetic.md
+          - Scene Flow: api/data_loaders_sceneflow.md
+          - KITTI: api/data_loaders_kitti.md
+          - ETH3D: api/data_loaders_eth3d.md
+          - Middlebury: api/data_loaders_middlebury.md
+          - Motorcycle: api/data_loaders_motorcycle.md
+          - Fake layouts: api/data_loaders_fake_layouts.md
+      - Benchmark:
+          - Overview: api/benchmark.md
+          - Protocols: api/benchmark_protocols.md
+          - Baselines: api/benchmark_baselines.md
+          - Methods: api/benchmark_methods.md
+          - Prediction folders: api/benchmark_predictions.md
+          - Reports: api/benchmark_report.md
+          - Error maps: api/benchmark_visualize.md
+          - Convergence: api/benchmark_convergence.md
+          - Speed and memory suites: api/speed.md
 theme:
   name: material
+  font: false  # no request to Google Fonts: the system fonts, online and offline alike
   features:
     - navigation.sections
     - content.code.copy
@@ -68,9 +101,16 @@ markdown_extensions:
   - pymdownx.snippets:
       check_paths: true
 extra_javascript:
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - js/mathjax-config.js
+  - assets/mathjax/tex-mml-chtml.js  # copied into the site by docs/hooks/bundle_mathjax.py
+extra:
+  # Search from file://: the offline plugin adds a Worker shim from a CDN unless a polyfill named
+  # iframe-worker is listed; this one is the project's own (docs/js/iframe-worker.js).
+  polyfills:
+    - js/iframe-worker.js
 plugins:
   - search
+  - offline
   - mkdocstrings:
       handlers:
         python:

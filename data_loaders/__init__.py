@@ -1,18 +1,20 @@
 """Dataset loaders, file formats and synthetic stereo scenes for kstereo.
 
-Every loader returns :class:`kstereo.types.StereoSample` objects with the same conventions
+Every loader returns [`kstereo.types.StereoSample`][kstereo.types.StereoSample] objects with the same conventions
 (images float32 ``(3, H, W)`` in ``[0, 1]``, positive left disparity ``(1, H, W)`` that is 0 where
-invalid, bool ``valid`` / ``nonocc``) and the same ``meta`` keys (:data:`META_KEYS`). Every dataset
+invalid, bool ``valid`` / ``nonocc``) and the same ``meta`` keys (`META_KEYS`). Every dataset
 class says whether its ground truth is dense (``dense_ground_truth``: Scene Flow and the synthetic
 scenes) or sparse (KITTI, ETH3D, Middlebury), which picks the training augmentation.
 
-- :mod:`data_loaders.formats`: PFM, KITTI PNG, ``calib.txt``, occlusion masks, images.
-- :mod:`data_loaders.synthetic`: procedural scenes with exact ground truth.
-- One module per dataset: :mod:`~data_loaders.sceneflow`, :mod:`~data_loaders.kitti`,
-  :mod:`~data_loaders.eth3d`, :mod:`~data_loaders.middlebury`, :mod:`~data_loaders.motorcycle`.
-- :mod:`data_loaders.fake_layouts`: small fake datasets in the official layouts.
-- :mod:`data_loaders.registry`: :func:`get_dataset` / :func:`list_datasets`.
-- :mod:`data_loaders.batching`: :func:`make_dataloader`, :func:`seed_worker`.
+- [`data_loaders.formats`][data_loaders.formats]: PFM, KITTI PNG, ``calib.txt``, occlusion masks, images.
+- [`data_loaders.synthetic`][data_loaders.synthetic]: procedural scenes with exact ground truth.
+- One module per dataset: [`sceneflow`][data_loaders.sceneflow], [`kitti`][data_loaders.kitti],
+  [`eth3d`][data_loaders.eth3d], [`middlebury`][data_loaders.middlebury], [`motorcycle`][data_loaders.motorcycle].
+- [`data_loaders.fake_layouts`][data_loaders.fake_layouts]: small fake datasets in the official layouts.
+- [`data_loaders.registry`][data_loaders.registry]: [`get_dataset`][data_loaders.registry.get_dataset] /
+    [`list_datasets`][data_loaders.registry.list_datasets].
+- [`data_loaders.batching`][data_loaders.batching]: [`make_dataloader`][data_loaders.batching.make_dataloader],
+    [`seed_worker`][data_loaders.batching.seed_worker].
 
 Examples:
     >>> import data_loaders

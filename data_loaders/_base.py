@@ -25,7 +25,7 @@ META_KEYS: tuple[str, ...] = ("dataset", "scene", "ndisp", "split")
 
 Transform = Callable[[StereoSample], StereoSample]
 
-#: What an optional file of a dataset feeds, the keys of :attr:`StereoDataset.unavailable`:
+#: What an optional file of a dataset feeds, the keys of `StereoDataset.unavailable`:
 #: ``nonocc`` (occlusion masks: ``mask0nocc.png``, KITTI ``disp_noc*``), ``obj_map`` (KITTI 2015's
 #: foreground masks), ``ndisp`` (``calib.txt``) and ``disparity_right`` (right-view ground truth).
 OPTIONAL_DATA: tuple[str, ...] = ("nonocc", "obj_map", "ndisp", "disparity_right")
@@ -34,16 +34,16 @@ _SPLIT_ALIASES = {"training": "train", "testing": "test"}
 
 
 class StereoDataset(Dataset[StereoSample]):
-    """Base class of the file-based datasets: a list of frames, each loaded as a :class:`StereoSample`.
+    """Base class of the file-based datasets: a list of frames, each loaded as a `StereoSample`.
 
     Subclasses fill ``self.frames`` in ``__init__`` (checking that every file exists) and implement
     ``_load(frame)``. ``LAYOUT`` holds the directory tree quoted by the errors.
 
     Only the images and the left ground truth are required. A file that feeds something else (an
     occlusion mask, KITTI's ``obj_map``, ``calib.txt``, the right-view ground truth; see
-    :data:`OPTIONAL_DATA`) may be missing: the dataset then warns once (a ``UserWarning`` naming
+    `OPTIONAL_DATA`) may be missing: the dataset then warns once (a ``UserWarning`` naming
     how many frames lack it and the first path), loads none of that kind for any frame, so that
-    every sample has the same fields, and records why in :attr:`unavailable`. Evaluation protocols
+    every sample has the same fields, and records why in `unavailable`. Evaluation protocols
     read it to drop the regions or filters that need the data.
 
     Examples:
@@ -72,7 +72,7 @@ class StereoDataset(Dataset[StereoSample]):
         self.split = self._canonical_split(split, splits)
         self.transform = transform
         self.frames: list[Any] = []
-        #: ``{kind: reason}`` for the optional data (:data:`OPTIONAL_DATA`) that this dataset does not provide.
+        #: ``{kind: reason}`` for the optional data (`OPTIONAL_DATA`) that this dataset does not provide.
         self.unavailable: dict[str, str] = {}
         if not self.root.is_dir():
             raise self.layout_error(f"the dataset root {self.root} does not exist or is not a folder")
@@ -109,7 +109,7 @@ class StereoDataset(Dataset[StereoSample]):
         the reason under ``self.unavailable[kind]``; the caller then loads that kind for no frame.
 
         Args:
-            kind: one of :data:`OPTIONAL_DATA`.
+            kind: one of `OPTIONAL_DATA`.
             paths: the optional file of each frame.
             consequence: what the dataset does without it, for the message.
         """
@@ -164,7 +164,7 @@ class StereoDataset(Dataset[StereoSample]):
         raise NotImplementedError
 
     def meta(self, scene: str, ndisp: int = 0) -> dict[str, Any]:
-        """The sample meta with the keys of :data:`META_KEYS`."""
+        """The sample meta with the keys of `META_KEYS`."""
         return {"dataset": self.NAME, "scene": scene, "ndisp": int(ndisp), "split": self.split}
 
     def __repr__(self) -> str:

@@ -1,17 +1,19 @@
 """Batching: default collation of samples and reproducibly seeded DataLoaders.
 
-A list of :class:`~kstereo.types.StereoSample` collates with
-:func:`torch.utils.data.default_collate` into a batched sample (it is a ``NamedTuple``), as long
+A list of [`StereoSample`][kstereo.types.StereoSample] collates with
+`torch.utils.data.default_collate` into a batched sample (it is a ``NamedTuple``), as long
 as the samples share their ``meta``/``extras`` keys (every loader of one dataset does; all loaders
-use the same ``meta`` keys, :data:`data_loaders.META_KEYS`). To mix datasets whose ``extras``
-differ, collate with :func:`kstereo.types.collate_samples`, the default of :func:`make_dataloader`.
+use the same ``meta`` keys, `data_loaders.META_KEYS`). To mix datasets whose ``extras``
+differ, collate with [`kstereo.types.collate_samples`][kstereo.types.collate_samples], the default of
+[`make_dataloader`][data_loaders.batching.make_dataloader].
 
 Reproducibility: with ``num_workers > 0`` PyTorch seeds worker ``i``'s torch generator with
-``base_seed + i``, ``base_seed`` drawn from the loader's ``generator``; :func:`make_dataloader`
-seeds that generator with ``seed`` and uses :func:`seed_worker` to seed NumPy's and Python's
-global generators from it too. The same ``seed``, dataset, batch size and worker count then give
-the same stream of batches (shuffling included). With ``num_workers=0`` samples are made in the
-calling process, whose global generators the caller seeds (``torch.manual_seed``).
+``base_seed + i``, ``base_seed`` drawn from the loader's ``generator``;
+[`make_dataloader`][data_loaders.batching.make_dataloader] seeds that generator with ``seed`` and uses
+[`seed_worker`][data_loaders.batching.seed_worker] to seed NumPy's and Python's global generators from it too. The same
+``seed``, dataset, batch size and worker count then give the same stream of batches (shuffling included). With
+``num_workers=0`` samples are made in the calling process, whose global generators the caller seeds
+(``torch.manual_seed``).
 """
 
 from __future__ import annotations
@@ -57,14 +59,14 @@ def make_dataloader(
     """A DataLoader of batched samples whose stream is fixed by ``seed``.
 
     Args:
-        dataset: a dataset of :class:`~kstereo.types.StereoSample`.
+        dataset: a dataset of [`StereoSample`][kstereo.types.StereoSample].
         batch_size: samples per batch.
         shuffle: reshuffle at every epoch (the order is drawn from the seeded generator).
         seed: seed of the shuffling and of the workers' generators.
         num_workers: worker processes (0: load in the calling process).
         drop_last: drop the last incomplete batch.
-        collate_fn: batching function; :func:`kstereo.types.collate_samples` by default.
-        **kwargs: further :class:`torch.utils.data.DataLoader` arguments (``pin_memory``, ...).
+        collate_fn: batching function; [`kstereo.types.collate_samples`][kstereo.types.collate_samples] by default.
+        **kwargs: further `torch.utils.data.DataLoader` arguments (``pin_memory``, ...).
 
     Returns:
         The DataLoader; each batch is a batched ``StereoSample``.

@@ -1,8 +1,8 @@
 """Small fake datasets in the official layouts, made of synthetic scenes.
 
-:func:`write_fake_layout` writes a few frames of a dataset (KITTI 2012/2015, ETH3D, MiddEval3 at
-F/H/Q, Middlebury 2014, Scene Flow) exactly as the official archives lay them out, in the
-official file formats, from :mod:`data_loaders.synthetic` scenes. The loaders' tests run on them,
+[`write_fake_layout`][data_loaders.fake_layouts.write_fake_layout] writes a few frames of a dataset (KITTI 2012/2015,
+ETH3D, MiddEval3 at F/H/Q, Middlebury 2014, Scene Flow) exactly as the official archives lay them out, in the
+official file formats, from [`data_loaders.synthetic`][data_loaders.synthetic] scenes. The loaders' tests run on them,
 and they let anyone try the data pipeline or the benchmark harness without downloading anything:
 
     >>> import tempfile
@@ -16,7 +16,7 @@ What is written mimics each dataset's ground truth: KITTI's is sparse (about 70 
 16-bit PNG, so quantized to 1/256 px) with an ``obj_map`` of the scene's shapes; Middlebury's and
 ETH3D's are dense PFM with about 10 % unknown (``inf``) pixels and an occlusion mask from the
 scene's exact ``nonocc``; Scene Flow's is dense for both views. Images are 8-bit PNG (ETH3D:
-grayscale). :attr:`FakeLayout.expected` holds, per frame, the sample a correct loader must return.
+grayscale). `FakeLayout.expected` holds, per frame, the sample a correct loader must return.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from kstereo.types import StereoSample
 
 __all__ = ["ETH3D_TEST_SCENES", "ETH3D_TRAINING_SCENES", "FAKE_LAYOUT_KINDS", "FakeLayout", "write_fake_layout"]
 
-#: The layouts :func:`write_fake_layout` can write.
+#: The layouts [`write_fake_layout`][data_loaders.fake_layouts.write_fake_layout] can write.
 FAKE_LAYOUT_KINDS: tuple[str, ...] = (
     "kitti2012",
     "kitti2015",
@@ -75,12 +75,12 @@ ETH3D_TEST_SCENES: tuple[str, ...] = ("lakeside_1l", "lakeside_1s", "storage_roo
 
 @dataclass(frozen=True)
 class FakeLayout:
-    """What :func:`write_fake_layout` wrote.
+    """What [`write_fake_layout`][data_loaders.fake_layouts.write_fake_layout] wrote.
 
     Attributes:
         kind: the layout kind.
         root: the dataset root to give the loader.
-        dataset: the :func:`data_loaders.get_dataset` name that reads it.
+        dataset: the [`data_loaders.get_dataset`][data_loaders.registry.get_dataset] name that reads it.
         expected: ``(split, scene) -> sample`` — what the loader must return for each frame
             (``scene`` is ``meta["scene"]``), with the quantization of the file formats applied.
 
@@ -402,7 +402,7 @@ def write_fake_layout(
       ``num_frames`` frames per sequence, clean and final pass, left and right disparities.
 
     Args:
-        kind: one of :data:`FAKE_LAYOUT_KINDS`.
+        kind: one of `FAKE_LAYOUT_KINDS`.
         root: folder to write into (created if missing; existing files are overwritten).
         num_frames: frames (scenes) per split or sequence.
         height: image height.
@@ -412,7 +412,8 @@ def write_fake_layout(
         gt_beside: ETH3D only: put the ground truth beside the images.
 
     Returns:
-        A :class:`FakeLayout` with the root to load and the samples a loader must return.
+        A [`FakeLayout`][data_loaders.fake_layouts.FakeLayout] with the root to load and the samples a loader must
+        return.
 
     Raises:
         ValueError: for an unknown kind or a non-positive size or frame count.

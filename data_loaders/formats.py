@@ -1,9 +1,9 @@
 """Readers and writers for the file formats of the stereo datasets.
 
 Every reader names the file in its error; a file that exists but is not in the expected format
-raises :class:`FormatError` (a ``ValueError``), a missing one ``FileNotFoundError``. Writers are
-atomic: they write a temporary file in the destination folder and move it into place with
-:func:`os.replace`, so that a failed write never leaves a half-written file behind.
+raises [`FormatError`][data_loaders.formats.FormatError] (a ``ValueError``), a missing one ``FileNotFoundError``.
+Writers are atomic: they write a temporary file in the destination folder and move it into place
+with `os.replace`, so that a failed write never leaves a half-written file behind.
 
 Convention:
     - **PFM** (``PF`` colour, ``Pf`` grayscale): an ASCII header ``type``, ``width height``,
@@ -12,8 +12,8 @@ Convention:
       whitespace, lines starting with ``#`` after the type are comments, and the scale's line may
       end in ``\\r\\n`` or trailing blanks (files written on Windows): the samples start after that
       line end. As in the official Middlebury and Scene Flow readers the magnitude of the scale is
-      not applied to the values. :func:`read_pfm` returns rows top to bottom. Middlebury and ETH3D
-      store unknown disparities as ``+inf``.
+      not applied to the values. [`read_pfm`][data_loaders.formats.read_pfm] returns rows top to bottom. Middlebury and
+      ETH3D store unknown disparities as ``+inf``.
     - **KITTI disparity PNG**: 16-bit grayscale, ``disparity = value / 256``, ``value == 0`` means
       invalid. Writing rounds ``d * 256`` to the nearest integer; a valid disparity that would round
       to 0 is stored as 1 (``1/256`` px), as the KITTI devkit does, so that it stays valid.
@@ -544,8 +544,8 @@ def read_middlebury_calib(path: PathLike) -> MiddleburyCalib:
         path: the ``calib.txt`` file.
 
     Returns:
-        A :class:`MiddleburyCalib`. ``cam0``, ``cam1``, ``doffs``, ``baseline``, ``width``,
-        ``height`` and ``ndisp`` are required; the other known fields are ``None`` when absent and
+        A [`MiddleburyCalib`][data_loaders.formats.MiddleburyCalib]. ``cam0``, ``cam1``, ``doffs``, ``baseline``,
+        ``width``, ``height`` and ``ndisp`` are required; the other known fields are ``None`` when absent and
         unknown keys go to ``extra``.
 
     Raises:

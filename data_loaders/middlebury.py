@@ -1,8 +1,9 @@
 """Middlebury stereo: the MiddEval3 benchmark (F/H/Q resolutions) and the 2014 datasets.
 
 Disparities are PFM with ``inf`` where unknown (never valid). ``ndisp`` comes from each scene's
-``calib.txt`` (:func:`data_loaders.formats.read_middlebury_calib`), at the resolution of the files;
-:meth:`MiddEval3Dataset.calib` / :meth:`Middlebury2014Dataset.calib` return the whole calibration.
+``calib.txt`` ([`data_loaders.formats.read_middlebury_calib`][data_loaders.formats.read_middlebury_calib]), at the
+resolution of the files; [`MiddEval3Dataset.calib`][data_loaders.middlebury.MiddEval3Dataset.calib] /
+[`Middlebury2014Dataset.calib`][data_loaders.middlebury.Middlebury2014Dataset.calib] return the whole calibration.
 """
 
 from __future__ import annotations
@@ -329,7 +330,7 @@ class Middlebury2014Dataset(StereoDataset):
     (positive: the right pixel ``(y, x)`` matches the left ``(y, x + d)``). The 2014 datasets have
     no occlusion mask: ``nonocc`` is all true unless ``derive_nonocc=True``, which cross-checks
     ``disp0`` against ``disp1`` as Middlebury does for MiddEval3's ``mask0nocc``
-    (:func:`lr_check_nonocc`, 1 px).
+    ([`lr_check_nonocc`][data_loaders.middlebury.lr_check_nonocc], 1 px).
 
     Only the images and ``disp0.pfm`` are required. Without a scene's ``calib.txt`` its ``ndisp``
     is 0 (unknown); without ``disp1.pfm`` (for any scene) no sample has the right-view extras (and

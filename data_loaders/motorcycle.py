@@ -6,7 +6,7 @@ disparities are non-finite (the scikit-image docs say NaN; the file holds ``inf`
 scikit-image documents the quarter-size focal length (994.978 px), principal point (311.193,
 254.877) px, ``doffs`` (31.086 px) and baseline (193.001 mm), but not ``ndisp``: the official
 full-size ``calib.txt`` has ``ndisp=270`` (width 2964, height 2000), so the quarter-size bound is
-``ceil(270 / 4) = 68`` (:data:`MOTORCYCLE_CALIB`, the full calibration scaled by 1/4). There is no
+``ceil(270 / 4) = 68`` (`MOTORCYCLE_CALIB`, the full calibration scaled by 1/4). There is no
 occlusion mask (``nonocc`` all true) and no right-view ground truth.
 """
 
@@ -51,7 +51,7 @@ def _load_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def load_motorcycle() -> StereoSample:
-    """The Motorcycle pair as a :class:`~kstereo.types.StereoSample`.
+    """The Motorcycle pair as a [`StereoSample`][kstereo.types.StereoSample].
 
     Returns:
         A sample with ``left``/``right`` float32 ``(3, 500, 741)`` in ``[0, 1]``, ``disparity``
@@ -74,7 +74,7 @@ def load_motorcycle() -> StereoSample:
 
 
 class MotorcycleDataset(torch.utils.data.Dataset[StereoSample]):
-    """A one-sample dataset holding the embedded Motorcycle pair (see :func:`load_motorcycle`).
+    """A one-sample dataset holding the embedded Motorcycle pair (see `load_motorcycle`).
 
     Args:
         transform: optional callable applied to the sample.
@@ -86,7 +86,7 @@ class MotorcycleDataset(torch.utils.data.Dataset[StereoSample]):
     """
 
     #: Middlebury 2014 structured-light ground truth, non-finite where unknown (see
-    #: :attr:`data_loaders.StereoDataset.dense_ground_truth`).
+    #: `data_loaders.StereoDataset.dense_ground_truth`).
     dense_ground_truth: bool = False
 
     def __init__(self, transform: Transform | None = None) -> None:
@@ -102,7 +102,7 @@ class MotorcycleDataset(torch.utils.data.Dataset[StereoSample]):
         return self.transform(sample) if self.transform is not None else sample
 
     def calib(self, index: int = 0) -> MiddleburyCalib:
-        """The quarter-size calibration, :data:`MOTORCYCLE_CALIB`."""
+        """The quarter-size calibration, `MOTORCYCLE_CALIB`."""
         return MOTORCYCLE_CALIB
 
     def __repr__(self) -> str:

@@ -209,18 +209,18 @@ def get_dataset(name: str, root: PathLike | None = None, split: str = "train", *
     """Build a dataset by name.
 
     Args:
-        name: one of :func:`list_datasets`, in any case: ``sceneflow``, ``things``, ``monkaa``, ``driving``,
-            ``kitti2012``, ``kitti2015``, ``eth3d``, ``middlebury_F``, ``middlebury_H``,
+        name: one of [`list_datasets`][data_loaders.registry.list_datasets], in any case: ``sceneflow``, ``things``,
+            ``monkaa``, ``driving``, ``kitti2012``, ``kitti2015``, ``eth3d``, ``middlebury_F``, ``middlebury_H``,
             ``middlebury_Q`` (also ``middlebury_f/h/q``), ``middlebury`` (MiddEval3, resolution from a
             split such as ``"trainingH"``), ``middlebury2014``, ``motorcycle``, ``synthetic``.
         root: the dataset folder (not needed for ``motorcycle`` and ``synthetic``).
         split: the split (``"train"``, ``"test"``, ...; see each dataset class).
         **kwargs: further arguments of the dataset class (``pass_name=``, ``transform=``, ...;
             for ``synthetic``: ``num_samples`` (1000), ``height`` (256), ``width`` (512), ``seed``
-            and the :func:`~data_loaders.synthetic.make_scene` options, ``max_disparity`` 64 by default).
+            and the [`make_scene`][data_loaders.synthetic.make_scene] options, ``max_disparity`` 64 by default).
 
     Returns:
-        A map-style ``torch.utils.data.Dataset`` of :class:`~kstereo.types.StereoSample`.
+        A map-style ``torch.utils.data.Dataset`` of [`StereoSample`][kstereo.types.StereoSample].
 
     Raises:
         ValueError: for an unknown name, split or option (the message lists the valid ones), or a

@@ -13,8 +13,8 @@ datasets ship no occlusion masks: ``nonocc`` is all true. ``ndisp`` is 0.
 validation"; ``core/stereo_datasets.py``, ``SceneFlowDatasets._add_things``): the left images
 ``sorted(glob(<root>/FlyingThings3D/<pass>/TEST/*/*/left/*.png))`` (sorted as path strings), then
 ``np.random.seed(1000)`` and the indices ``np.random.permutation(len(list))[:400]``, kept in list
-order (:func:`raft_stereo_validation_frames`). The draw depends on the number of frames found: it
-is the published subset only on the complete ``TEST`` split (4370 frames per pass; a warning
+order ([`raft_stereo_validation_frames`][data_loaders.sceneflow.raft_stereo_validation_frames]). The draw depends on the
+number of frames found: it is the published subset only on the complete ``TEST`` split (4370 frames per pass; a warning
 says when another count is found).
 """
 
@@ -46,7 +46,8 @@ SCENEFLOW_SUBSETS: dict[str, tuple[str, dict[str, str]]] = {
     "monkaa": ("Monkaa", {"train": "*"}),
     "driving": ("Driving", {"train": "*/*/*"}),
 }
-#: The ``frames`` options of :class:`SceneFlowDataset`: every frame, or RAFT-Stereo's validation subset.
+#: The ``frames`` options of [`SceneFlowDataset`][data_loaders.sceneflow.SceneFlowDataset]: every frame, or
+#: RAFT-Stereo's validation subset.
 SCENEFLOW_FRAME_SELECTIONS: tuple[str, ...] = ("all", "raft_stereo_400")
 #: Frames per pass of the complete FlyingThings3D ``TEST`` split.
 THINGS_TEST_FRAMES = 4370

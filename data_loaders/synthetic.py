@@ -81,12 +81,12 @@ class SyntheticScene:
     """A rendered scene: the sample plus what it was made of.
 
     Attributes:
-        sample: the :class:`~kstereo.types.StereoSample` (``extras``: ``disparity_right``,
+        sample: the [`StereoSample`][kstereo.types.StereoSample] (``extras``: ``disparity_right``,
             ``valid_right``).
         layers_left: int64 ``(1, H, W)``, index of the layer seen at each left pixel (0 = background).
         layers_right: int64 ``(1, H, W)``, the same for the right view.
         planes: float64 ``(L, 3)``, the ``(a, b, c)`` of ``d = a x + b y + c`` per layer.
-        kinds: the kind of each layer (``"background"`` then :data:`SHAPE_KINDS` entries).
+        kinds: the kind of each layer (``"background"`` then `SHAPE_KINDS` entries).
 
     Examples:
         >>> scene = render_scene(16, 24, num_shapes=2, seed=0)
@@ -334,7 +334,7 @@ def render_scene(
     subpixel: bool = True,
     texture_blur: float = 0.7,
 ) -> SyntheticScene:
-    """Render a scene and return it with its layer maps; see :func:`make_scene` for the arguments.
+    """Render a scene and return it with its layer maps; see `make_scene` for the arguments.
 
     Examples:
         >>> scene = render_scene(24, 32, max_disparity=8, num_shapes=3, seed=1)
@@ -485,7 +485,7 @@ def make_scene(
             them smooth enough that interpolating the right view reproduces the left closely.
 
     Returns:
-        A :class:`~kstereo.types.StereoSample`: ``left``/``right`` float32 ``(3, H, W)`` in
+        A [`StereoSample`][kstereo.types.StereoSample]: ``left``/``right`` float32 ``(3, H, W)`` in
         ``[0, 1]``, ``disparity`` ``(1, H, W)`` (all valid), ``nonocc`` the pixels whose match is
         visible in the right view, meta ``dataset="synthetic"``, ``scene="seed<seed>"``,
         ``ndisp=ceil(max_disparity)``, ``split="train"``, and extras ``disparity_right`` (positive:
@@ -532,7 +532,7 @@ class SyntheticStereoDataset(Dataset[StereoSample]):
     """A map-style dataset of synthetic scenes; training sample ``i`` is ``make_scene(seed=scene_seed(seed, i))``.
 
     Samples are rendered on access (nothing is stored), so the dataset is as deterministic as
-    :func:`make_scene` and costs no disk space.
+    [`make_scene`][data_loaders.synthetic.make_scene] and costs no disk space.
 
     Args:
         num_samples: dataset length.
@@ -542,7 +542,8 @@ class SyntheticStereoDataset(Dataset[StereoSample]):
         split: ``"train"`` or ``"test"``: the test split draws its scenes from a seed stream
             disjoint from the training one (and says so in ``meta["split"]``).
         transform: optional callable applied to each sample (e.g. an augmentation).
-        **scene_kwargs: further :func:`make_scene` arguments (``max_disparity``, ``num_shapes``, ...).
+        **scene_kwargs: further [`make_scene`][data_loaders.synthetic.make_scene] arguments (``max_disparity``,
+            ``num_shapes``, ...).
 
     Raises:
         ValueError: for a negative ``num_samples`` or invalid scene arguments.
@@ -553,7 +554,7 @@ class SyntheticStereoDataset(Dataset[StereoSample]):
         (4, 'synthetic-0-000002', torch.Size([3, 16, 24]))
     """
 
-    #: Exact ground truth at every pixel (see :attr:`data_loaders.StereoDataset.dense_ground_truth`).
+    #: Exact ground truth at every pixel (see `data_loaders.StereoDataset.dense_ground_truth`).
     dense_ground_truth: bool = True
 
     def __init__(
@@ -610,7 +611,7 @@ class SyntheticStereoDataset(Dataset[StereoSample]):
         return self.transform(sample) if self.transform is not None else sample
 
 
-#: The keyword options of :func:`make_scene` besides the size and the seed.
+#: The keyword options of [`make_scene`][data_loaders.synthetic.make_scene] besides the size and the seed.
 SCENE_OPTIONS = frozenset(
     {"max_disparity", "min_disparity", "num_shapes", "max_slope", "image_texture_prob", "subpixel", "texture_blur"}
 )

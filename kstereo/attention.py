@@ -1,45 +1,45 @@
 r"""Frequency selection attention and Wavelet-RAFT's iterative frequency adapter (IFA).
 
-The IFA (paper §3.4, appendix B.3) lets the low-frequency hidden state $F_l$ and the
-high-frequency features $F_h$ of one update level modulate each other for a few rounds before
-the HP-LSTM update:
+The IFA (the paper's section and appendix on the high-frequency preservation update operator)
+lets the low-frequency hidden state $F_l$ and the high-frequency features $F_h$ of one update
+level modulate each other for a few rounds before the HP-LSTM update:
 
 - **LSA**, low-frequency selection attention, channel attention computed from $F_l$:
 
-  $$
-  A_L = \sigma\big(\mathrm{ReLU}(W_1 \,\mathrm{GMP}(F_l)) + \mathrm{ReLU}(W_2 \,\mathrm{GAP}(F_l))\big)
-  \in \mathbb{R}^{B \times C \times 1 \times 1},
-  $$
+    $$
+    A_L = \sigma\big(\mathrm{ReLU}(W_1 \,\mathrm{GMP}(F_l)) + \mathrm{ReLU}(W_2 \,\mathrm{GAP}(F_l))\big)
+    \in \mathbb{R}^{B \times C \times 1 \times 1},
+    $$
 
-  with global max / average pooling over the spatial dimensions and $W_1, W_2$ 1x1 convolutions
-  $C \to C$ **with bias** (``form="paper"``, the default). Both terms are non-negative, so
-  $A_L \ge \sigma(0) = 1/2$: this form can at most halve a channel. ``form="cbam"`` is CBAM's
-  channel attention instead (Woo et al., 2018), a **shared** two-layer MLP with a linear last layer:
+    with global max / average pooling over the spatial dimensions and $W_1, W_2$ 1x1 convolutions
+    $C \to C$ **with bias** (``form="paper"``, the default). Both terms are non-negative, so
+    $A_L \ge \sigma(0) = 1/2$: this form can at most halve a channel. ``form="cbam"`` is CBAM's
+    channel attention instead (Woo et al., 2018), a **shared** two-layer MLP with a linear last layer:
 
-  $$
-  A_L = \sigma\big(\mathrm{MLP}(\mathrm{GMP}(F_l)) + \mathrm{MLP}(\mathrm{GAP}(F_l))\big), \qquad
-  \mathrm{MLP}(z) = W_b\,\mathrm{ReLU}(W_a z + b_a) + b_b,
-  $$
+    $$
+    A_L = \sigma\big(\mathrm{MLP}(\mathrm{GMP}(F_l)) + \mathrm{MLP}(\mathrm{GAP}(F_l))\big), \qquad
+    \mathrm{MLP}(z) = W_b\,\mathrm{ReLU}(W_a z + b_a) + b_b,
+    $$
 
-  $W_a$ a 1x1 convolution $C \to C/r$ and $W_b$ one $C/r \to C$ (reduction $r$, CBAM's 16;
-  at least one hidden channel), whose map spans all of $(0, 1)$.
+    $W_a$ a 1x1 convolution $C \to C/r$ and $W_b$ one $C/r \to C$ (reduction $r$, CBAM's 16;
+    at least one hidden channel), whose map spans all of $(0, 1)$.
 - **HSA**, high-frequency selection attention, spatial attention computed from $F_h$:
 
-  $$
-  A_H = \sigma\big(W_3 * [\max_c F_h, \mathrm{mean}_c F_h]\big) \in \mathbb{R}^{B \times 1 \times H \times W},
-  $$
+    $$
+    A_H = \sigma\big(W_3 * [\max_c F_h, \mathrm{mean}_c F_h]\big) \in \mathbb{R}^{B \times 1 \times H \times W},
+    $$
 
-  the channel-wise max and mean stacked in that order (2 channels), $W_3$ a 7x7 convolution
-  (zero padding 3, with bias).
+    the channel-wise max and mean stacked in that order (2 channels), $W_3$ a 7x7 convolution
+    (zero padding 3, with bias).
 - **IFA**, rounds $j = 1, \dots, n_j$ (paper default 4), each with its own weights:
 
-  $$
-  j \text{ odd: } F_h \leftarrow \mathrm{LSA}_j(F_l) \odot F_h, \qquad
-  j \text{ even: } F_l \leftarrow \mathrm{HSA}_j(F_h) \odot F_l .
-  $$
+    $$
+    j \text{ odd: } F_h \leftarrow \mathrm{LSA}_j(F_l) \odot F_h, \qquad
+    j \text{ even: } F_l \leftarrow \mathrm{HSA}_j(F_h) \odot F_l .
+    $$
 
-  So round 1 gates $F_h$ by channel, round 2 gates $F_l$ by position using the
-  already-gated $F_h$, and so on; ``rounds=0`` is the identity.
+    So round 1 gates $F_h$ by channel, round 2 gates $F_l$ by position using the
+    already-gated $F_h$, and so on; ``rounds=0`` is the identity.
 
 Convention:
     The adapted $F_h$ is specific to one update iteration: every iteration starts again from

@@ -2,7 +2,7 @@
 
 Convention:
     - The content goes to a temporary file beside the destination (same folder, so the rename
-      cannot cross file systems), which is then renamed onto it with :func:`os.replace`. A
+      cannot cross file systems), which is then renamed onto it with `os.replace`. A
       failure or an interrupt at any point leaves the old file (or none) and no temporary file:
       never a half-written one.
     - The file gets the usual permissions, ``0o666`` less the umask, not ``mkstemp``'s private

@@ -1,6 +1,6 @@
 r"""Training losses: the exponentially weighted L1 sequence loss of RAFT-Stereo and Wavelet-Stereo.
 
-An iterative stereo model predicts a disparity :math:`d_k` after each of its :math:`n` update
+An iterative stereo model predicts a disparity $d_k$ after each of its $n$ update
 iterations. The sequence loss supervises all of them, weighting late predictions more:
 
 .. math::
@@ -9,7 +9,7 @@ iterations. The sequence loss supervises all of them, weighting late predictions
     \frac{1}{|\Omega|} \sum_{p \in \Omega} |d_k(p) - d_{gt}(p)|,
     \qquad \Omega = \{p : \text{valid}(p),\ d_{gt}(p) \text{ finite},\ |d_{gt}(p)| < D\}
 
-with :math:`\gamma = 0.9` and :math:`D = 192` in the Wavelet-Stereo paper.
+with $\gamma = 0.9$ and $D = 192$ in the Wavelet-Stereo paper.
 
 Convention:
     - The mean runs over the valid pixels of the **whole batch** (pixel-pooled), as RAFT-Stereo's
@@ -17,8 +17,8 @@ Convention:
     - A batch without a single valid pixel gives a loss of ``0`` (still attached to the graph, so
       ``backward`` works and yields zero gradients) instead of RAFT-Stereo's ``nan``.
     - ``length_adjusted=True`` is RAFT-Stereo's variant: the decay becomes
-      :math:`\gamma' = \gamma^{15/(n-1)}`, so that the first prediction is always weighted
-      :math:`\gamma^{15}` whatever the number of iterations (as in a 16-iteration run). With a
+      $\gamma' = \gamma^{15/(n-1)}$, so that the first prediction is always weighted
+      $\gamma^{15}$ whatever the number of iterations (as in a 16-iteration run). With a
       single prediction its weight is 1.
 """
 
@@ -42,12 +42,12 @@ def _check_loss_options(gamma: float, max_disp: float) -> None:
 
 
 def sequence_loss_weights(n: int, gamma: float = 0.9, length_adjusted: bool = False) -> list[float]:
-    r"""The weights :math:`w_k = \gamma^{n-k}` of the ``n`` predictions, first to last.
+    r"""The weights $w_k = \gamma^{n-k}$ of the ``n`` predictions, first to last.
 
     Args:
         n: number of predictions (update iterations), at least 1.
         gamma: decay per iteration, in ``(0, 1]``.
-        length_adjusted: use RAFT-Stereo's :math:`\gamma' = \gamma^{15/(n-1)}` instead of ``gamma``.
+        length_adjusted: use RAFT-Stereo's $\gamma' = \gamma^{15/(n-1)}$ instead of ``gamma``.
 
     Returns:
         ``n`` weights; the last is always 1.
@@ -70,21 +70,21 @@ def sequence_loss_weights(n: int, gamma: float = 0.9, length_adjusted: bool = Fa
 
 
 def loss_mask(target: Tensor, valid: Tensor | None = None, max_disp: float = 192.0) -> Tensor:
-    r"""The pixels :math:`\Omega` that the sequence loss averages over.
+    r"""The pixels $\Omega$ that the sequence loss averages over.
 
-    ``valid`` (all pixels when ``None``) and finite and :math:`|d_{gt}| <` ``max_disp``. No checks:
-    :func:`sequence_loss` checks its inputs and calls this.
+    ``valid`` (all pixels when ``None``) and finite and $|d_{gt}| <$ ``max_disp``. No checks:
+    [`sequence_loss`][kstereo.losses.sequence_loss] checks its inputs and calls this.
 
     Args:
         target: ground-truth disparity.
         valid: bool mask or ``None``.
-        max_disp: the disparity limit :math:`D`.
+        max_disp: the disparity limit $D$.
 
     Returns:
         A bool mask.
 
     Shape:
-        - target, valid, output: :math:`(B, 1, H, W)`.
+        - target, valid, output: $(B, 1, H, W)$.
 
     Examples:
         >>> loss_mask(torch.tensor([[[[1.0, 200.0, float("nan")]]]]))
@@ -105,14 +105,14 @@ def sequence_loss(
     r"""Exponentially weighted L1 loss over a sequence of disparity predictions.
 
     Args:
-        predictions: the per-iteration disparities :math:`d_1, \dots, d_n`, first to last (a model's
+        predictions: the per-iteration disparities $d_1, \dots, d_n$, first to last (a model's
             ``StereoOutput.sequence``).
-        target: ground-truth disparity :math:`d_{gt}`.
+        target: ground-truth disparity $d_{gt}$.
         valid: bool mask of the pixels whose ground truth counts; ``None`` means all pixels.
-            Pixels with non-finite ground truth or :math:`|d_{gt}| \geq` ``max_disp`` never count.
-        gamma: decay :math:`\gamma` per iteration, in ``(0, 1]``.
-        max_disp: ground truth at or above this magnitude is ignored (:math:`D`).
-        length_adjusted: RAFT-Stereo's :math:`\gamma' = \gamma^{15/(n-1)}` (see the module notes).
+            Pixels with non-finite ground truth or $|d_{gt}| \geq$ ``max_disp`` never count.
+        gamma: decay $\gamma$ per iteration, in ``(0, 1]``.
+        max_disp: ground truth at or above this magnitude is ignored ($D$).
+        length_adjusted: RAFT-Stereo's $\gamma' = \gamma^{15/(n-1)}$ (see the module notes).
 
     Returns:
         The scalar loss, in the dtype of the predictions.
@@ -123,9 +123,9 @@ def sequence_loss(
         TypeError: for non-float predictions or target, or a ``valid`` mask that is not bool.
 
     Shape:
-        - predictions: a sequence of :math:`(B, 1, H, W)`.
-        - target, valid: :math:`(B, 1, H, W)`.
-        - output: :math:`()`.
+        - predictions: a sequence of $(B, 1, H, W)$.
+        - target, valid: $(B, 1, H, W)$.
+        - output: $()$.
 
     Examples:
         >>> gt = torch.full((1, 1, 2, 2), 4.0)
@@ -160,7 +160,7 @@ def sequence_loss(
 
 
 class SequenceLoss(nn.Module):
-    """Module form of :func:`sequence_loss`; stores the options.
+    """Module form of [`sequence_loss`][kstereo.losses.sequence_loss]; stores the options.
 
     Args:
         gamma: decay per iteration (paper: 0.9).
@@ -168,8 +168,8 @@ class SequenceLoss(nn.Module):
         length_adjusted: RAFT-Stereo's length-adjusted decay.
 
     Shape:
-        - predictions: a sequence of :math:`(B, 1, H, W)`; target, valid: :math:`(B, 1, H, W)`.
-        - output: :math:`()`.
+        - predictions: a sequence of $(B, 1, H, W)$; target, valid: $(B, 1, H, W)$.
+        - output: $()$.
 
     Examples:
         >>> loss_fn = SequenceLoss(gamma=0.9, max_disp=192.0)
@@ -186,7 +186,7 @@ class SequenceLoss(nn.Module):
         self.length_adjusted = length_adjusted
 
     def forward(self, predictions: Sequence[Tensor], target: Tensor, valid: Tensor | None = None) -> Tensor:
-        """Compute the loss; see :func:`sequence_loss`."""
+        """Compute the loss; see [`sequence_loss`][kstereo.losses.sequence_loss]."""
         return sequence_loss(predictions, target, valid, self.gamma, self.max_disp, self.length_adjusted)
 
     def extra_repr(self) -> str:

@@ -1,8 +1,8 @@
 """Orthonormal 2-D Haar wavelet transform, its exact inverse and the multi-level pyramid.
 
 Wavelet-RAFT splits the left image into a low-frequency part and three high-frequency sub-bands per
-level (paper §3.2). This module is that decomposition: one level (`haar_dwt2d`,
-`haar_idwt2d`) and the pyramid that applies it repeatedly to the low band
+level (the paper's section "Frequency Decomposition"). This module is that decomposition: one
+level (`haar_dwt2d`, `haar_idwt2d`) and the pyramid that applies it repeatedly to the low band
 (`dwt_pyramid`, `idwt_pyramid`), with the modules `HaarDWT2d`, `HaarIDWT2d`,
 `DWTPyramid` and `IDWTPyramid`.
 

@@ -7,10 +7,12 @@ that need it skip where it is absent, except under CI (``CI=true``), where its a
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import torch
+from headless_chromium import Browser, find_chromium
 
 # Under pytest-xdist every worker is a process of its own: one intra-op thread each, so that the
 # workers do not oversubscribe the cores (OpenMP threads that wait on each other are very slow).
@@ -53,3 +55,28 @@ def official_fixture_dir(shared_dir: Path) -> Path:
     if not path.is_dir():
         pytest.fail(f"missing the official RAFT-Stereo fixture: expected {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The Chromium executable; skips where there is none, fails under CI (``CI=true``)."""
+    path = find_chromium()
+    if path is None:
+        reason = (
+            "Chromium is not installed (apt-get install chromium, or set KSTEREO_CHROMIUM); "
+            "./dev test installs it under CI=true"
+        )
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return path
+
+
+@pytest.fixture
+def browser(chromium: str) -> Iterator[Browser]:
+    """A started headless Chromium with one blank page, closed afterwards."""
+    b = Browser(chromium)
+    try:
+        yield b
+    finally:
+        b.close()

@@ -57,7 +57,8 @@ def naive_dwt_pyramid(x: torch.Tensor, levels: int = 3) -> tuple[torch.Tensor, l
 
 
 def naive_idwt_pyramid(ll: torch.Tensor, highs: Sequence[Sequence[torch.Tensor]], size: Sequence[int]) -> torch.Tensor:
-    """Inverse of :func:`naive_dwt_pyramid` by strided assignment into a new tensor.
+    """Inverse of [`naive_dwt_pyramid`][benchmark.speed.bench_wavelets.naive_dwt_pyramid] by strided assignment into a
+        new tensor.
 
     Examples:
         >>> x = torch.rand(1, 1, 6, 10)

@@ -1,4 +1,4 @@
-"""Plot and tabulate the scaling measurements of ``benchmark.speed.scaling`` for docs/api/speed.md.
+"""Plot and tabulate the scaling measurements of ``benchmark.speed.scaling`` for docs/results/speed.md.
 
 Reads the JSON files the measurement wrote (default: every ``docs/img/speed/scaling_*.json``), writes
 ``docs/img/speed/scaling.png`` (time of a forward with 8 and 32 iterations and peak memory against the

@@ -1,8 +1,8 @@
-"""The ``--device`` option of the commands: :func:`parse_device`, one-line errors for a device that is not there.
+"""The ``--device`` option of the commands: `parse_device`, one-line errors for a device that is not there.
 
 ``auto`` picks the accelerator when one is available, else the CPU. Any other text must name a
 device this PyTorch build supports and this machine has: ``--device cuda`` on a CPU-only build, on a
-machine without a visible GPU, or ``cuda:3`` on a machine with one GPU is a :class:`~kstereo.cli.CLIError`
+machine without a visible GPU, or ``cuda:3`` on a machine with one GPU is a [`CLIError`][kstereo.cli.CLIError]
 (one line, exit code 2), never a traceback from deep inside PyTorch.
 """
 

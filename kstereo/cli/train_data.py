@@ -1,20 +1,21 @@
-"""The wiring of ``kstereo train``: a :class:`~kstereo.training.TrainConfig`'s datasets and validation.
+"""The wiring of ``kstereo train``: a [`TrainConfig`][kstereo.training.config.TrainConfig]'s datasets and validation.
 
-The training engine (:mod:`kstereo.training`) trains on the datasets it is given and validates with
+The training engine (`kstereo.training`) trains on the datasets it is given and validates with
 the callable it is given; opening them from the config's ``NAME:ROOT`` / ``PROTOCOL[:ROOT]`` entries
 needs ``data_loaders`` and ``benchmark``, which only ``kstereo.cli`` may import.
 
-- No ``data`` in the config: the synthetic generator (:class:`data_loaders.SyntheticStereoDataset`),
-  scenes slightly larger than the crop, so that training runs without any download.
+- No ``data`` in the config: the synthetic generator
+  ([`data_loaders.SyntheticStereoDataset`][data_loaders.synthetic.SyntheticStereoDataset]), scenes slightly larger than
+  the crop, so that training runs without any download.
 - ``NAME:ROOT[@WEIGHT]`` entries: ``data_loaders.get_dataset(NAME, ROOT, split="train")``. Scene Flow
   (and its parts) trains on the clean **and** the final pass of every frame, as RAFT-Stereo's
   ``train_stereo.py`` does; when only one pass is on disk, that one is used with a warning.
 - The augmentation follows each dataset's ``dense_ground_truth``
-  (:func:`kstereo.training.training_transform`): the dense preset
-  (:func:`kstereo.augmentation.presets.sceneflow`) for Scene Flow and the synthetic scenes, the sparse
-  one (:func:`kstereo.augmentation.presets.kitti`) for KITTI, ETH3D and Middlebury, all cropping to
-  ``crop_size``.
-- Validation (:func:`build_validator`): the benchmark's protocols and runner.
+  ([`kstereo.training.training_transform`][kstereo.training.data.training_transform]): the dense preset
+  ([`kstereo.augmentation.presets.sceneflow`][kstereo.augmentation.presets.sceneflow]) for Scene Flow and the synthetic
+  scenes, the sparse one ([`kstereo.augmentation.presets.kitti`][kstereo.augmentation.presets.kitti]) for KITTI, ETH3D
+  and Middlebury, all cropping to ``crop_size``.
+- Validation ([`build_validator`][kstereo.cli.train_data.build_validator]): the benchmark's protocols and runner.
 
 Examples:
     >>> import tempfile
@@ -56,7 +57,7 @@ Transform = Callable[[StereoSample], StereoSample]
 
 
 def build_training_data(config: TrainConfig) -> tuple[list[Any], list[float], list[Transform]]:
-    """The datasets, mixing weights and transforms a config names, for :class:`kstereo.training.Trainer`.
+    """The datasets, mixing weights and transforms a config names, for `kstereo.training.Trainer`.
 
     Returns:
         ``(datasets, weights, transforms)``, one entry per dataset; each transform is the augmentation
@@ -116,12 +117,12 @@ def build_validator(config: TrainConfig) -> Callable[[nn.Module, int], dict[str,
     Each ``PROTOCOL[:ROOT]`` entry names a protocol of ``benchmark.protocols`` (``kitti2015``,
     ``sceneflow``, ``middlebury_h``, ``motorcycle``, ...) and the dataset root; the datasets are opened
     here, once, so that a wrong root fails before training starts. Every validation is a
-    :func:`benchmark.runner.run_benchmark` run of the model as
-    :class:`benchmark.methods.ModelMethod` (padded to the protocol's multiple, eval mode, the model's
-    own evaluation iterations) over the first ``config.val_frames`` frames (all when 0); the
+    [`benchmark.runner.run_benchmark`][benchmark.runner.run_benchmark] run of the model as
+    [`benchmark.methods.ModelMethod`][benchmark.methods.ModelMethod] (padded to the protocol's multiple, eval mode, the
+    model's own evaluation iterations) over the first ``config.val_frames`` frames (all when 0); the
     protocol's headline numbers come back as ``{"<protocol>/<region>/<metric>[/<reduction>]": value}``
     (the reduction is named when it is not the pixel-pooled one). Pass it to
-    :class:`kstereo.training.Trainer` as ``validate=``.
+    [`kstereo.training.Trainer`][kstereo.training.engine.Trainer] as ``validate=``.
 
     Raises:
         ValueError: for an unknown protocol name.

@@ -1,6 +1,7 @@
 r"""Wavelet-RAFT's high-frequency feature extractor $E_h$ and the two-layer ablation.
 
-$E_h$ (paper §3.3, Fig. "HAM") turns the high-frequency DWT bands of the left image into one
+$E_h$ (the paper's section "Multi-scale Frequency Feature Extraction", whose figure and
+ablation call it HAM) turns the high-frequency DWT bands of the left image into one
 feature map per update level, $F_h$ at 1/4, 1/8 and 1/16 of the image. Its input is the high
 bands of `dwt_pyramid`, concatenated per level as ``[LH, HL, HH]`` (9 channels
 for RGB): level ``i`` is at ``1 / 2**i`` of the image.

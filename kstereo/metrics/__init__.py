@@ -6,7 +6,8 @@ One idea per module, every public name re-exported here (``from kstereo.metrics 
   Convention every metric follows (counted pixels, non-finite values, ``reduction``);
 - `kstereo.metrics.accumulator`: `MetricAccumulator`, the same metrics over a whole dataset,
   pixel-pooled and as per-image means;
-- `kstereo.metrics.frequency`: the high/low-frequency masks of Wavelet-Stereo (appendix B.2, Canny)
+- `kstereo.metrics.frequency`: the high/low-frequency masks of Wavelet-Stereo (Canny; the paper's appendix
+  "Frequency Convergence Inconsistency Experiment")
   and ``EPE_high``/``EPE_low``.
 
 Examples:

@@ -1,12 +1,13 @@
 r"""High- and low-frequency regions of a disparity map (Canny masks) and the EPE over each.
 
-Frequency masks follow appendix B.2 of the Wavelet-Stereo paper: OpenCV's Canny detector with
-thresholds 100/200 on the ground-truth disparity marks the high-frequency region $M$; its
-complement is the low-frequency region, and ``EPE_high``/``EPE_low`` are the EPE
-(`kstereo.metrics.pixel.end_point_error`) over $M \cap \Omega$ and $\bar M \cap \Omega$, with
-$\Omega$ the counted pixels of the metrics' Convention (``valid`` and finite ground truth). See
-`disparity_to_uint8` for the 8-bit conversion Canny needs. Canny runs on the CPU (NumPy/OpenCV),
-so the masks are not differentiable; they come back on the input's device.
+Frequency masks follow the Wavelet-Stereo paper's appendix "Frequency Convergence Inconsistency
+Experiment": OpenCV's Canny detector with thresholds 100/200 on the ground-truth disparity marks
+the high-frequency region $M$; its complement is the low-frequency region, and
+``EPE_high``/``EPE_low`` are the EPE (`kstereo.metrics.pixel.end_point_error`) over
+$M \cap \Omega$ and $\bar M \cap \Omega$, with $\Omega$ the counted pixels of the metrics'
+Convention (``valid`` and finite ground truth). See `disparity_to_uint8` for the 8-bit conversion
+Canny needs. Canny runs on the CPU (NumPy/OpenCV), so the masks are not differentiable; they come
+back on the input's device.
 
 Examples:
     >>> d = torch.zeros(1, 1, 8, 8)
@@ -189,7 +190,7 @@ def frequency_masks(
     high_threshold: float = 200.0,
     conversion: str = "minmax",
 ) -> tuple[Tensor, Tensor]:
-    """High- and low-frequency pixel masks from Canny edges (Wavelet-Stereo, appendix B.2).
+    """High- and low-frequency pixel masks from Canny edges (the Wavelet-Stereo paper's frequency split).
 
     The edge map $M$ comes from the ground truth (``source="disparity"``, the paper's choice),
     from the left image (``"image"``) or from their union (``"both"``). The masks are

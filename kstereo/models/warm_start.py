@@ -26,7 +26,7 @@ __all__ = ["WarmStartReport", "warm_start_from_raft_stereo"]
 
 @dataclass(frozen=True)
 class WarmStartReport:
-    """What :func:`warm_start_from_raft_stereo` loaded and what starts fresh.
+    """What `warm_start_from_raft_stereo` loaded and what starts fresh.
 
     Attributes:
         loaded: kstereo keys filled from the source, sorted.
@@ -75,7 +75,7 @@ def warm_start_from_raft_stereo(
             official RAFT-Stereo checkpoint (``.pth``).
 
     Returns:
-        A :class:`WarmStartReport`.
+        A [`WarmStartReport`][kstereo.models.warm_start.WarmStartReport].
 
     Raises:
         ValueError: if the source is not a RAFT-Stereo (nothing to load).

@@ -3,7 +3,7 @@
 The engine trains on the datasets it is given (``datasets=``) and validates with the callable it is
 given (``validate=``); it opens no dataset itself. ``kstereo train`` builds both from a config's
 ``data`` / ``val_data`` entries with ``data_loaders`` and ``benchmark``
-(:mod:`kstereo.cli.train_data`: ``build_training_data``, ``build_validator``).
+([`kstereo.cli.train_data`][kstereo.cli.train_data]: ``build_training_data``, ``build_validator``).
 
 Examples:
     >>> import tempfile, torch

@@ -3,7 +3,8 @@
 A checkpoint is a folder ``step_<8 digits>`` holding
 
 - ``model.safetensors``: the model's weights; for a registry model an ordinary kstereo model
-  checkpoint (:func:`kstereo.checkpoint.save_checkpoint`: name and config in its metadata);
+  checkpoint ([`kstereo.checkpoint.save_checkpoint`][kstereo.checkpoint.save_checkpoint]: name and config in its
+  metadata);
 - ``state.safetensors``: every tensor of the training state (AdamW moments and step counts, the
   torch RNG states as ``uint8`` tensors);
 - ``state.json``: everything else (step, training config, optimizer hyper-parameters, scheduler and
@@ -15,10 +16,11 @@ Convention:
       into place only once complete (``os.replace``), so a folder named ``step_*`` is always whole; a
       crash mid-write leaves a ``.step_*.tmp-*`` folder that the next save removes.
     - A state with a non-finite value in the model or the optimizer is refused
-      (:class:`NonFiniteStateError`) instead of written.
+      ([`NonFiniteStateError`][kstereo.training.checkpointing.NonFiniteStateError]) instead of written.
     - Only safetensors and JSON are read back: loading never unpickles anything.
-    - Resuming takes the newest checkpoint that reads back whole (:func:`find_resumable_checkpoint`):
-      a damaged one (a truncated file, say) is passed over, named with the reason, and left on disk.
+    - Resuming takes the newest checkpoint that reads back whole
+      ([`find_resumable_checkpoint`][kstereo.training.checkpointing.find_resumable_checkpoint]): a damaged one (a
+      truncated file, say) is passed over, named with the reason, and left on disk.
 """
 
 from __future__ import annotations
@@ -97,7 +99,7 @@ def encode_state(obj: Any, prefix: str = "") -> tuple[Any, dict[str, Tensor]]:
 
     Tensors are replaced by ``{"__tensor__": key}``, tuples by ``{"__tuple__": [...]}`` and dicts
     whose keys are not all strings (an optimizer's ``state``) by ``{"__items__": [[key, value], ...]}``,
-    so that :func:`decode_state` gives back the same structure and types.
+    so that [`decode_state`][kstereo.training.checkpointing.decode_state] gives back the same structure and types.
 
     Raises:
         TypeError: for a value JSON and safetensors cannot hold, naming where it sits.
@@ -136,7 +138,7 @@ def encode_state(obj: Any, prefix: str = "") -> tuple[Any, dict[str, Tensor]]:
 
 
 def decode_state(obj: Any, tensors: Mapping[str, Tensor]) -> Any:
-    """Invert :func:`encode_state`.
+    """Invert [`encode_state`][kstereo.training.checkpointing.encode_state].
 
     Raises:
         ValueError: if a referenced tensor is missing.
@@ -171,7 +173,7 @@ def find_nonfinite(tensors: Mapping[str, Tensor]) -> list[str]:
 
 @dataclass(frozen=True)
 class TrainingCheckpoint:
-    """A checkpoint read back by :func:`load_training_checkpoint`.
+    """A checkpoint read back by [`load_training_checkpoint`][kstereo.training.checkpointing.load_training_checkpoint].
 
     Attributes:
         path: the checkpoint folder.
@@ -209,16 +211,17 @@ def save_training_checkpoint(
 ) -> Path:
     """Write a checkpoint folder ``directory/step_<step>`` atomically.
 
-    A model built by :func:`kstereo.create_model` has its weights written with
-    :func:`kstereo.checkpoint.save_checkpoint`, so that ``model.safetensors`` is an ordinary kstereo
-    model checkpoint (``kstereo.checkpoint.load_checkpoint`` rebuilds the model from it); any
+    A model built by [`kstereo.create_model`][kstereo.models._factory.create_model] has its weights written with
+    [`kstereo.checkpoint.save_checkpoint`][kstereo.checkpoint.save_checkpoint], so that ``model.safetensors`` is an
+    ordinary kstereo model checkpoint (``kstereo.checkpoint.load_checkpoint`` rebuilds the model from it); any
     other module gets a plain safetensors file of its state dict.
 
     Args:
         directory: the folder holding a run's checkpoints (created if missing).
         step: optimizer steps completed.
         model: the model (the unwrapped module, not a ``DistributedDataParallel`` wrapper).
-        state: the rest of the training state; any nesting that :func:`encode_state` accepts.
+        state: the rest of the training state; any nesting that
+            [`encode_state`][kstereo.training.checkpointing.encode_state] accepts.
 
     Returns:
         The checkpoint folder.
@@ -314,7 +317,7 @@ def prune_checkpoints(directory: str | os.PathLike[str], keep_last: int) -> list
 
 
 def load_training_checkpoint(path: str | os.PathLike[str]) -> TrainingCheckpoint:
-    """Read a checkpoint folder written by :func:`save_training_checkpoint` (no pickle involved).
+    """Read a checkpoint folder written by `save_training_checkpoint` (no pickle involved).
 
     Raises:
         FileNotFoundError: if the folder or one of its three files is missing (names it).

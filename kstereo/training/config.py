@@ -1,10 +1,10 @@
 """The training configuration: one frozen dataclass, saved as JSON with every checkpoint.
 
 The defaults are the paper's recipe (Wavelet-Stereo, section 4 and appendix A, which follows
-RAFT-Stereo): AdamW with :math:`\\beta = (0.9, 0.999)`, a one-cycle learning rate with linear
+RAFT-Stereo): AdamW with $\\beta = (0.9, 0.999)$, a one-cycle learning rate with linear
 annealing and a peak of ``2e-4``, gradient clipping at 1, frozen batch norm, 22 update iterations,
-random crops of 320x736, batch size 8, the sequence loss with :math:`\\gamma = 0.9` and
-:math:`D = 192`, 200k steps.
+random crops of 320x736, batch size 8, the sequence loss with $\\gamma = 0.9$ and
+$D = 192$, 200k steps.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class DataSpec:
     Attributes:
         name: dataset name for ``data_loaders.get_dataset`` (``sceneflow``, ``kitti2015``, ...).
         root: the dataset's root folder.
-        weight: relative share of the training stream (see :class:`~kstereo.training.data.MixedSampler`).
+        weight: relative share of the training stream (see [`MixedSampler`][kstereo.training.data.MixedSampler]).
 
     Examples:
         >>> parse_data_spec("kitti2015:/data/kitti@2")
@@ -89,22 +89,23 @@ class TrainConfig:
     """Everything that defines a training run.
 
     Attributes:
-        model: registry name of the model (:func:`kstereo.list_models`); the paper's Wavelet-RAFT by default.
-        model_options: config overrides passed to :func:`kstereo.create_model`.
+        model: registry name of the model ([`kstereo.list_models`][kstereo.models._registry.list_models]); the paper's
+            Wavelet-RAFT by default.
+        model_options: config overrides passed to [`kstereo.create_model`][kstereo.models._factory.create_model].
         init_weights: weights to start from (fine-tuning): a kstereo checkpoint (``.safetensors``) or an
             official RAFT-Stereo checkpoint (``.pth``/``.pt``); loaded strictly into the model built
             from ``model`` and ``model_options``. ``None``: random initialisation.
         data: training datasets as ``NAME:ROOT[@WEIGHT]`` strings, opened by ``kstereo train``
-            (:func:`kstereo.cli.train_data.build_training_data`; empty: the synthetic generator) and
-            recorded with the run; the trainer itself takes the opened datasets.
+            ([`kstereo.cli.train_data.build_training_data`][kstereo.cli.train_data.build_training_data]; empty: the
+            synthetic generator) and recorded with the run; the trainer itself takes the opened datasets.
         steps: optimizer steps of the whole run (the learning-rate schedule spans them).
         batch_size: **global** batch size, split evenly over the processes of a distributed run.
         crop_size: ``(H, W)`` of the random training crops.
         train_iters: update iterations of the model during training.
         lr: peak learning rate of the one-cycle schedule.
         weight_decay: AdamW's decoupled weight decay.
-        betas: AdamW's :math:`(\\beta_1, \\beta_2)`.
-        eps: AdamW's :math:`\\epsilon`.
+        betas: AdamW's $(\\beta_1, \\beta_2)$.
+        eps: AdamW's $\\epsilon$.
         pct_start: fraction of the steps spent warming up linearly to ``lr``.
         div_factor: the schedule starts at ``lr / div_factor``.
         final_div_factor: and ends at ``lr / (div_factor * final_div_factor)``.
@@ -114,7 +115,7 @@ class TrainConfig:
         freeze_bn: keep every batch-norm layer in eval mode (running statistics fixed).
         gamma: decay of the sequence loss.
         max_disp: ground truth at or above this disparity is ignored by the loss and the metrics.
-        length_adjusted_gamma: RAFT-Stereo's length-adjusted decay (:mod:`kstereo.losses`).
+        length_adjusted_gamma: RAFT-Stereo's length-adjusted decay ([`kstereo.losses`][kstereo.losses]).
         precision: ``"auto"`` (bf16 autocast on an accelerator that supports it, else fp16 with a loss
             scaler; fp32 on the CPU), ``"fp32"``, ``"bf16"`` or ``"fp16"`` (explicitly asked for, also on the CPU
             under CPU autocast: slow, for testing the mixed-precision path).
@@ -129,13 +130,14 @@ class TrainConfig:
         val_every: steps between validations; 0 disables them.
         val_data: validation sets as ``PROTOCOL[:ROOT]`` strings (``kitti2015:data/kitti15``,
             ``motorcycle``), evaluated by ``kstereo train`` with the benchmark's protocols
-            (:func:`kstereo.cli.train_data.build_validator`); the trainer itself takes the validator.
+            ([`kstereo.cli.train_data.build_validator`][kstereo.cli.train_data.build_validator]); the trainer itself
+            takes the validator.
         val_frames: evaluate only the first ``val_frames`` frames of each validation set (0: all).
         tensorboard: also write TensorBoard scalars when the ``tensorboard`` package is installed.
         device: ``"auto"`` or a device string.
         max_nonfinite_steps: stop after this many consecutive steps with a non-finite loss or gradient.
-        recipe: the name of the recipe (:mod:`kstereo.training.recipes`) the run was made from, recorded
-            in ``config.json`` and the checkpoints; ``None`` for a config built field by field.
+        recipe: the name of the recipe ([`kstereo.training.recipes`][kstereo.training.recipes]) the run was made from,
+            recorded in ``config.json`` and the checkpoints; ``None`` for a config built field by field.
 
     Raises:
         ValueError: for values out of range, naming the field.
@@ -230,7 +232,7 @@ class TrainConfig:
 
     @property
     def data_specs(self) -> list[DataSpec]:
-        """The parsed :attr:`data` entries."""
+        """The parsed `data` entries."""
         return [parse_data_spec(s) for s in self.data]
 
     def to_dict(self) -> dict[str, Any]:
@@ -239,7 +241,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
-        """Rebuild a config from :meth:`to_dict` output (e.g. read back from JSON).
+        """Rebuild a config from `to_dict` output (e.g. read back from JSON).
 
         Raises:
             ValueError: naming unknown fields.
@@ -267,7 +269,7 @@ class TrainConfig:
         return cls.from_dict(decode_state(read_training_state(path)["config"], {}))
 
     def run_differences(self, other: TrainConfig) -> list[str]:
-        """Names of the fields, other than :data:`OPERATIONAL_FIELDS`, in which two configs differ."""
+        """Names of the fields, other than `OPERATIONAL_FIELDS`, in which two configs differ."""
         return [
             f.name
             for f in dataclasses.fields(self)

@@ -4,17 +4,17 @@ The training stream is a pure function of the seed and the position in the strea
 resumed run sees exactly the samples an uninterrupted one would, and so that ``N`` processes of a
 distributed run together see the same global batches as one process:
 
-- :class:`MixedSampler` yields ``(dataset, index, sample_seed)`` keys. Epoch ``e`` of the stream
-  (``epoch_size`` positions) holds ``round(epoch_size * w_i / sum(w))`` samples of dataset ``i``,
+- [`MixedSampler`][kstereo.training.data.MixedSampler] yields ``(dataset, index, sample_seed)`` keys. Epoch ``e`` of the
+  stream (``epoch_size`` positions) holds ``round(epoch_size * w_i / sum(w))`` samples of dataset ``i``,
   drawn without replacement (cycling through the dataset when it is smaller), and is shuffled with a
   generator seeded by ``(seed, e)``. Process ``r`` of ``W`` takes positions ``r, r + W, r + 2W, ...``
-  like :class:`~torch.utils.data.DistributedSampler`, so the union of the processes' step-``s`` batches
+  like `DistributedSampler`, so the union of the processes' step-``s`` batches
   is positions ``s B .. (s + 1) B - 1`` of the stream, ``B`` the global batch size.
-- :class:`MixedDataset` loads a key's sample and applies its dataset's transform with every random
-  generator (torch, numpy, python) seeded by the key's ``sample_seed`` and restored afterwards, so the
+- [`MixedDataset`][kstereo.training.data.MixedDataset] loads a key's sample and applies its dataset's transform with
+  every random generator (torch, numpy, python) seeded by the key's ``sample_seed`` and restored afterwards, so the
   augmentation of a sample does not depend on the process, the worker or what ran before.
-- :func:`training_transform` is RAFT-Stereo's augmentation for a dataset's kind of ground truth,
-  told by its ``dense_ground_truth`` attribute (the ``data_loaders`` datasets have it).
+- [`training_transform`][kstereo.training.data.training_transform] is RAFT-Stereo's augmentation for a dataset's kind of
+  ground truth, told by its ``dense_ground_truth`` attribute (the ``data_loaders`` datasets have it).
 """
 
 from __future__ import annotations
@@ -169,12 +169,12 @@ def seeded_rngs(seed: int) -> Iterator[None]:
 
 
 class MixedDataset(Dataset[StereoSample]):
-    """Several stereo datasets behind :class:`MixedSampler` keys, each with its own transform.
+    """Several stereo datasets behind `MixedSampler` keys, each with its own transform.
 
     Grayscale samples (ETH3D) are repeated to 3 channels so that they batch with colour ones.
 
     Args:
-        datasets: map-style datasets returning :class:`~kstereo.types.StereoSample`.
+        datasets: map-style datasets returning [`StereoSample`][kstereo.types.StereoSample].
         transforms: one transform (or ``None``) per dataset, or one for all; a transform maps a
             sample to a sample (e.g. the augmentation presets, cropping to the training size).
 
@@ -244,8 +244,9 @@ def collate_training_batch(samples: Sequence[StereoSample]) -> StereoSample:
 def training_transform(ground_truth: Any, crop_size: Sequence[int]) -> Transform:
     """RAFT-Stereo's training augmentation for a kind of ground truth, cropping to ``crop_size``.
 
-    Dense ground truth gets :func:`kstereo.augmentation.presets.sceneflow`, sparse ground truth
-    :func:`kstereo.augmentation.presets.kitti` (which scatters the disparities, never interpolates them).
+    Dense ground truth gets [`kstereo.augmentation.presets.sceneflow`][kstereo.augmentation.presets.sceneflow], sparse
+    ground truth [`kstereo.augmentation.presets.kitti`][kstereo.augmentation.presets.kitti] (which scatters the
+    disparities, never interpolates them).
 
     Args:
         ground_truth: a dataset with a bool ``dense_ground_truth`` attribute (every ``data_loaders``

@@ -1,9 +1,9 @@
 """Distributed helpers: process-group set-up from ``torchrun``'s environment and small collectives.
 
 Launch a multi-process run with ``torchrun --nproc_per_node N -m kstereo train ...``: ``torchrun``
-sets ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK``, :func:`init_distributed` reads them and joins the
-group with the device's default backend (NCCL for CUDA, gloo for the CPU). Without those variables
-everything runs in one process and the collectives below are identities.
+sets ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK``, [`init_distributed`][kstereo.training.distributed.init_distributed]
+reads them and joins the group with the device's default backend (NCCL for CUDA, gloo for the CPU). Without those
+variables everything runs in one process and the collectives below are identities.
 """
 
 from __future__ import annotations
@@ -108,10 +108,10 @@ def init_distributed(device: str | torch.device | None = None) -> DistInfo:
     device type is used (``nccl`` for CUDA, ``gloo`` for the CPU) unless a group already exists.
 
     Args:
-        device: see :func:`resolve_device`.
+        device: see [`resolve_device`][kstereo.training.distributed.resolve_device].
 
     Returns:
-        This process's :class:`DistInfo`.
+        This process's [`DistInfo`][kstereo.training.distributed.DistInfo].
 
     Raises:
         ValueError: for malformed ``RANK``/``WORLD_SIZE``/``LOCAL_RANK`` values.

@@ -2,10 +2,10 @@
 
 What a step does (every process of a distributed run in lock step):
 
-1. take the next global batch from the deterministic stream (:mod:`kstereo.training.data`);
+1. take the next global batch from the deterministic stream ([`kstereo.training.data`][kstereo.training.data]);
 2. run the model in training mode (frozen batch norm) for ``train_iters`` iterations, under autocast
    when the precision is bf16/fp16;
-3. compute the sequence loss in fp32 (:mod:`kstereo.losses`); in a distributed run each process
+3. compute the sequence loss in fp32 ([`kstereo.losses`][kstereo.losses]); in a distributed run each process
    scales its loss by its share of the valid pixels, so that the gradient ``DistributedDataParallel``
    averages is the gradient of the loss pooled over the whole global batch, as in one process;
 4. backpropagate (through the fp16 loss scaler if any), clip the gradients, and take the AdamW step
@@ -16,15 +16,15 @@ What a step does (every process of a distributed run in lock step):
 
 Checkpoints are written every ``save_every`` steps, every ``save_every_minutes`` minutes (wall
 clock, 30 by default), at the end, and at the step boundary after a SIGINT or SIGTERM
-(:mod:`kstereo.training.signals`: the run then stops, ``TrainResult.stopped_by`` names the signal; a
-second signal stops at once). A checkpoint that cannot be written (a full disk) stops the run with
-:class:`~kstereo.training.checkpointing.CheckpointWriteError`, the previous checkpoints intact.
+([`kstereo.training.signals`][kstereo.training.signals]: the run then stops, ``TrainResult.stopped_by`` names the
+signal; a second signal stops at once). A checkpoint that cannot be written (a full disk) stops the run with
+[`CheckpointWriteError`][kstereo.training.checkpointing.CheckpointWriteError], the previous checkpoints intact.
 
 A run folder belongs to one run and one process: a fresh run refuses a folder that already holds a
 run (``config.json``, ``log.jsonl`` or checkpoints: continue it with ``resume=True``), and ``fit``
-holds the folder's lock file while it runs (:mod:`kstereo.training.runfolder`). Before the first
-step, the step's memory is estimated from a measured batch-1 probe and a configuration that cannot
-fit is refused (:mod:`kstereo.training.memory`); nothing is written to the folder before that.
+holds the folder's lock file while it runs ([`kstereo.training.runfolder`][kstereo.training.runfolder]). Before the
+first step, the step's memory is estimated from a measured batch-1 probe and a configuration that cannot
+fit is refused ([`kstereo.training.memory`][kstereo.training.memory]); nothing is written to the folder before that.
 
 Resuming restores the weights, AdamW, the schedule, the loss scaler, every RNG and the position in
 the data stream, so a resumed run continues the uninterrupted run's loss trajectory exactly (bit for
@@ -35,7 +35,7 @@ them). A run stopped before its first checkpoint is resumed from step 0 with its
 
 The trainer opens no dataset and knows no benchmark: it trains on the datasets it is given and
 validates with the callable it is given. ``kstereo train`` builds both from the config's ``data`` and
-``val_data`` entries (:mod:`kstereo.cli.train_data`).
+``val_data`` entries ([`kstereo.cli.train_data`][kstereo.cli.train_data]).
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def resolve_precision(precision: str, device: torch.device) -> torch.dtype | Non
 
 @dataclass(frozen=True)
 class TrainResult:
-    """What :meth:`Trainer.fit` returns.
+    """What [`Trainer.fit`][kstereo.training.engine.Trainer.fit] returns.
 
     Attributes:
         step: optimizer steps completed.
@@ -216,38 +216,41 @@ class Trainer:
     """Trains a stereo model on a stream of stereo samples; see the module notes for what a step does.
 
     Args:
-        config: the run's :class:`~kstereo.training.config.TrainConfig`. When resuming it may be
+        config: the run's [`TrainConfig`][kstereo.training.config.TrainConfig]. When resuming it may be
             ``None`` (the saved config is used); a given config must agree with the saved one except
             in the operational fields.
         out_dir: the run folder (``config.json``, ``log.jsonl``, ``checkpoints/``, ``tensorboard/``).
-        datasets: the map-style datasets of :class:`~kstereo.types.StereoSample` to train on, needed
+        datasets: the map-style datasets of [`StereoSample`][kstereo.types.StereoSample] to train on, needed
             whenever steps are left to do (a resumed run is given the same ones again; only a finished
             run, resumed, needs none). The trainer opens no dataset itself: ``kstereo train`` opens
             those that ``config.data`` names, or the synthetic generator, with
-            :func:`kstereo.cli.train_data.build_training_data`.
+            [`kstereo.cli.train_data.build_training_data`][kstereo.cli.train_data.build_training_data].
         weights: mixing weights of ``datasets`` (default: those of ``config.data`` when it names as
             many datasets, else proportional to the lengths).
         transforms: one transform per dataset (or one for all) producing crops of
-            ``config.crop_size``, e.g. :func:`~kstereo.training.data.training_transform`; default: none.
+            ``config.crop_size``, e.g. [`training_transform`][kstereo.training.data.training_transform]; default: none.
         model: the model to train (default: ``kstereo.create_model(config.model, **config.model_options)``).
             Any module called as ``model(left, right, iters=n)`` returning a
-            :class:`~kstereo.types.StereoOutput` with ``sequence`` filled in training mode works.
-        validate: a :data:`Validator`, called as ``validate(model, step)`` on the main process every
+            [`StereoOutput`][kstereo.types.StereoOutput] with ``sequence`` filled in training mode works.
+        validate: a `Validator`, called as ``validate(model, step)`` on the main process every
             ``config.val_every`` steps, with the model in eval mode under ``torch.no_grad``; its numbers
             are logged (``kstereo train`` evaluates ``config.val_data`` with
-            :func:`kstereo.cli.train_data.build_validator`). ``None``: no validation.
+            [`kstereo.cli.train_data.build_validator`][kstereo.cli.train_data.build_validator]). ``None``: no
+            validation.
         resume: continue the run in ``out_dir`` from its latest checkpoint.
-        callbacks: called after every step's parameter update (see :data:`StepCallback`).
+        callbacks: called after every step's parameter update (see `StepCallback`).
         progress: show a progress bar.
         memory_check: estimate the step's memory before the first step and refuse a configuration
-            that cannot fit (:mod:`kstereo.training.memory`; costs one batch-1 forward/backward pass).
+            that cannot fit ([`kstereo.training.memory`][kstereo.training.memory]; costs one batch-1 forward/backward
+            pass).
         break_lock: take over a run folder whose lock is stale (its process is gone); see
-            :mod:`kstereo.training.runfolder`.
+            [`kstereo.training.runfolder`][kstereo.training.runfolder].
 
     Raises:
         ValueError: for a fresh run into a folder that already holds a run (``config.json``,
             ``log.jsonl`` or checkpoints), a resumed run whose config differs from the saved one, or
-            one whose every checkpoint is damaged; from :meth:`fit`, for steps to do without ``datasets``.
+            one whose every checkpoint is damaged; from [`fit`][kstereo.training.engine.Trainer.fit], for steps to do
+            without ``datasets``.
         FileNotFoundError: when resuming a folder without checkpoints or ``config.json``.
 
     Examples:
@@ -326,7 +329,7 @@ class Trainer:
         self.break_lock = break_lock
         self.step = 0
         self.skipped_steps = 0
-        #: The memory estimate of the step made by :meth:`fit` (``None`` when not made).
+        #: The memory estimate of the step made by `fit` (``None`` when not made).
         self.memory_estimate: MemoryEstimate | None = None
         self._stop: StopRequest | None = None
         self._stopped_by: str | None = None
@@ -339,7 +342,7 @@ class Trainer:
 
     @property
     def base_model(self) -> nn.Module | None:
-        """The model being trained, without its ``DistributedDataParallel`` wrapper (``None`` before :meth:`fit`)."""
+        """The model being trained, without its ``DistributedDataParallel`` wrapper (``None`` before `fit`)."""
         return None if self.model is None else _unwrap(self.model)
 
     # ---------------------------------------------------------------- set-up
@@ -522,10 +525,10 @@ class Trainer:
         While it runs, the run folder's lock is held and SIGINT/SIGTERM are handled (the previous
         handlers are restored afterwards): the first one saves a checkpoint at the next step boundary
         and returns with ``stopped_by`` set, a second one raises
-        :class:`~kstereo.training.signals.TrainingInterrupted` at once.
+        [`TrainingInterrupted`][kstereo.training.signals.TrainingInterrupted] at once.
 
         Returns:
-            A :class:`TrainResult`.
+            A [`TrainResult`][kstereo.training.engine.TrainResult].
 
         Raises:
             RunLockedError: if another process holds the run folder (or a stale lock is left and
@@ -944,7 +947,7 @@ def _numpy_state_from_json(state: Mapping[str, Any]) -> tuple[Any, ...]:
 
 
 def train(config: TrainConfig, out_dir: str | os.PathLike[str], **kwargs: Any) -> TrainResult:
-    """Build a :class:`Trainer` and run it; keyword arguments are the trainer's.
+    """Build a [`Trainer`][kstereo.training.engine.Trainer] and run it; keyword arguments are the trainer's.
 
     Examples:
         >>> import tempfile

@@ -2,8 +2,8 @@
 
 Every record is one JSON object per line of ``log.jsonl`` in the run folder, in strict JSON: a
 non-finite number (the mean of a window whose every step was skipped) is written as ``null``, and
-:func:`read_log` reads ``null`` back as ``nan``. Training records carry ``"kind": "train"`` and
-the means over the steps since the previous record, skipped steps left out (``loss``, ``epe``,
+[`read_log`][kstereo.training.logs.read_log] reads ``null`` back as ``nan``. Training records carry ``"kind": "train"``
+and the means over the steps since the previous record, skipped steps left out (``loss``, ``epe``,
 ``bad1``, ``bad3`` in percent of the valid pixels, ``grad_norm``), the learning rate of the last
 step (``lr``), the throughput (``samples_per_s``) and the count of skipped steps; validation
 records carry ``"kind": "val"`` and the benchmark's numbers; ``"kind": "event"`` records note

@@ -1,8 +1,10 @@
 """Will a training step fit in memory? A measured estimate, made before the first step.
 
-:meth:`kstereo.training.Trainer.fit` calls :func:`check_step_memory` before anything is written to
-the run folder, and refuses a configuration whose step cannot fit (:class:`InsufficientMemoryError`,
-naming what to lower) instead of letting the kernel kill the process minutes later.
+[`kstereo.training.Trainer.fit`][kstereo.training.engine.Trainer.fit] calls
+[`check_step_memory`][kstereo.training.memory.check_step_memory] before anything is written to the run folder, and
+refuses a configuration whose step cannot fit
+([`InsufficientMemoryError`][kstereo.training.memory.InsufficientMemoryError], naming what to lower) instead of letting
+the kernel kill the process minutes later.
 
 Method:
 
@@ -26,7 +28,7 @@ Method:
    parameters (allocated once, whatever the batch) and ``optimizer`` what AdamW adds at its first
    step: its two moments and a temporary copy for the update (three times the parameters; one time
    when the moments were restored from a checkpoint). The activations grow linearly with the batch;
-   the margin (:data:`MARGIN`, 1.25, and :data:`MARGIN_BYTES`) covers the loss, the batch itself,
+   the margin (`MARGIN`, 1.25, and `MARGIN_BYTES`) covers the loss, the batch itself,
    library workspaces and the allocator's slack. Measured on the 2-core CPU machine against the
    real first step at batch 4 (docs/api/training.md, "The memory check"): ``wavelet_raft_small``
    at 192x384, 12 iterations, estimated 2101 MiB before the margin and 2690 MiB with it, for a
@@ -226,7 +228,7 @@ class _TensorMeter(TorchDispatchMode):
 
     A storage counts from the operator that first returns it until it is freed (a weak-reference
     callback: PyTorch keeps one Python object per live storage); storages known beforehand
-    (:meth:`known`: the model's parameters and buffers, the inputs) never count, so that views and
+    (`known`: the model's parameters and buffers, the inputs) never count, so that views and
     in-place results of them are not taken for allocations. Independent of the allocator: memory
     freed but kept by ``malloc`` or a caching allocator neither hides nor inflates anything.
 
@@ -395,7 +397,7 @@ def estimate_step_memory(
         optimizer_state_allocated: AdamW's moments already exist (restored from a checkpoint).
 
     Returns:
-        The :class:`MemoryEstimate`, or ``None`` where the probe cannot be measured.
+        The [`MemoryEstimate`][kstereo.training.memory.MemoryEstimate], or ``None`` where the probe cannot be measured.
 
     Examples:
         >>> from kstereo.types import StereoOutput
@@ -442,8 +444,9 @@ def check_step_memory(
     """Refuse an estimate that exceeds the available memory, saying what to lower.
 
     Args:
-        estimate: from :func:`estimate_step_memory`.
-        available: from :func:`available_memory` (``None``: unknown, nothing is refused).
+        estimate: from [`estimate_step_memory`][kstereo.training.memory.estimate_step_memory].
+        available: from [`available_memory`][kstereo.training.memory.available_memory] (``None``: unknown, nothing is
+            refused).
         batch_size: the run's global batch size, for the message.
         crop_size: the run's crop, for the message.
         train_iters: the run's iterations, for the message.

@@ -26,17 +26,17 @@ def one_cycle_linear_lr(
 ) -> float:
     r"""Learning rate of step ``step`` (0-based) of a linear one-cycle schedule.
 
-    It rises linearly from :math:`\eta_0 = \eta_{max} / \text{div\_factor}` at step 0 to
-    :math:`\eta_{max}` at step :math:`p T - 1`, then falls linearly to
-    :math:`\eta_0 / \text{final\_div\_factor}` at step :math:`T - 1` (and stays there), for
-    :math:`T` = ``total_steps`` and :math:`p` = ``pct_start``. These are PyTorch's ``OneCycleLR``
+    It rises linearly from $\eta_0 = \eta_{max} / \text{div\_factor}$ at step 0 to
+    $\eta_{max}$ at step $p T - 1$, then falls linearly to
+    $\eta_0 / \text{final\_div\_factor}$ at step $T - 1$ (and stays there), for
+    $T$ = ``total_steps`` and $p$ = ``pct_start``. These are PyTorch's ``OneCycleLR``
     breakpoints; a warm-up shorter than one step starts on the falling branch.
 
     Args:
         step: the step index, 0-based.
-        total_steps: :math:`T`, at least 1.
-        max_lr: the peak :math:`\eta_{max}`.
-        pct_start: the warm-up fraction :math:`p`.
+        total_steps: $T$, at least 1.
+        max_lr: the peak $\eta_{max}$.
+        pct_start: the warm-up fraction $p$.
         div_factor: ratio of the peak to the initial rate.
         final_div_factor: ratio of the initial to the final rate.
 
@@ -63,7 +63,7 @@ def one_cycle_linear_lr(
 
 
 class OneCycleLinearLR(LRScheduler):
-    """Scheduler form of :func:`one_cycle_linear_lr`, applied to every parameter group.
+    """Scheduler form of `one_cycle_linear_lr`, applied to every parameter group.
 
     Args:
         optimizer: the optimizer.

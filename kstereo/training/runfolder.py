@@ -1,17 +1,17 @@
 """Run folders: one owner at a time (a lock file), and no fresh run on top of an old one.
 
 A run folder (``config.json``, ``log.jsonl``, ``checkpoints/``, ...) is written by one process only.
-:class:`RunLock` makes that so: while :meth:`kstereo.training.Trainer.fit` runs, the folder holds
-``run.lock``, created atomically (``O_CREAT | O_EXCL``), which names its owner (pid, host, start
-time); it is removed when ``fit`` returns or raises. A second process that finds the lock refuses
-to start, naming the owner. A lock whose owner is gone (a process on this host that no longer
-exists: the run was killed with ``SIGKILL``, the machine rebooted) is *stale*: it is named as such in
-the error and can be broken (``break_lock=True``, ``kstereo train --break-lock``). A lock of a live
+[`RunLock`][kstereo.training.runfolder.RunLock] makes that so: while
+[`kstereo.training.Trainer.fit`][kstereo.training.engine.Trainer.fit] runs, the folder holds ``run.lock``, created
+atomically (``O_CREAT | O_EXCL``), which names its owner (pid, host, start time); it is removed when ``fit`` returns or
+raises. A second process that finds the lock refuses to start, naming the owner. A lock whose owner is gone (a process
+on this host that no longer exists: the run was killed with ``SIGKILL``, the machine rebooted) is *stale*: it is named
+as such in the error and can be broken (``break_lock=True``, ``kstereo train --break-lock``). A lock of a live
 process on this host is never broken; one from another host (a shared file system) can be, since
 whether its owner still runs cannot be told from here.
 
-:func:`existing_run` tells whether a folder already holds a run, so that a fresh run refuses to
-overwrite it (it is continued with ``resume=True``, ``kstereo train --resume DIR``).
+[`existing_run`][kstereo.training.runfolder.existing_run] tells whether a folder already holds a run, so that a fresh
+run refuses to overwrite it (it is continued with ``resume=True``, ``kstereo train --resume DIR``).
 """
 
 from __future__ import annotations

@@ -1,14 +1,15 @@
 """Stopping a run cleanly on SIGINT (Ctrl-C) or SIGTERM (``kill``, a scheduler's pre-emption).
 
-:class:`StopRequest` is installed by :meth:`kstereo.training.Trainer.fit` for the duration of the
-fit, and the previous handlers are put back afterwards:
+[`StopRequest`][kstereo.training.signals.StopRequest] is installed by
+[`kstereo.training.Trainer.fit`][kstereo.training.engine.Trainer.fit] for the duration of the fit, and the previous
+handlers are put back afterwards:
 
 - the **first** SIGINT or SIGTERM only sets a flag (and writes one line to stderr, straight to the
   file descriptor, which is safe inside a signal handler); the trainer sees the flag at the next step
   boundary, writes a checkpoint of that step and returns (``TrainResult.stopped_by``);
-- a **second** one raises :class:`TrainingInterrupted` (a ``KeyboardInterrupt``) at once: nothing
-  more is saved; the last checkpoint written stays. Python runs signal handlers between
-  interpreter instructions, so "at once" means as soon as the tensor operation running at that
+- a **second** one raises [`TrainingInterrupted`][kstereo.training.signals.TrainingInterrupted] (a
+  ``KeyboardInterrupt``) at once: nothing more is saved; the last checkpoint written stays. Python runs signal handlers
+  between interpreter instructions, so "at once" means as soon as the tensor operation running at that
   moment returns.
 
 ``kstereo train`` exits with ``128 + signal number`` in both cases (130 for SIGINT, 143 for
@@ -16,8 +17,8 @@ SIGTERM), the shell's convention for a process stopped by a signal, so that a sc
 ``kstereo train && kstereo export ...`` does not carry on with an unfinished model; its last line
 names the checkpoint saved and the ``--resume`` command.
 
-Handlers can only be installed from the main thread; elsewhere :class:`StopRequest` installs none
-(the signals keep their previous behaviour).
+Handlers can only be installed from the main thread; elsewhere [`StopRequest`][kstereo.training.signals.StopRequest]
+installs none (the signals keep their previous behaviour).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ class TrainingInterrupted(KeyboardInterrupt):
     """Raised by a second SIGINT/SIGTERM during a fit: stop at once, nothing more is saved.
 
     Attributes:
-        signum: the signal's number; :attr:`exit_code` is ``128 + signum``.
+        signum: the signal's number; [`exit_code`][kstereo.training.signals.TrainingInterrupted.exit_code] is
+            ``128 + signum``.
     """
 
     def __init__(self, signum: int) -> None:

@@ -1,4 +1,4 @@
-r"""High-frequency preservation LSTM (HP-LSTM), Wavelet-RAFT's update cell (appendix B.3).
+r"""High-frequency preservation LSTM (HP-LSTM), Wavelet-RAFT's update cell.
 
 An LSTM cell whose previous cell state is replaced by the (IFA-adapted) high-frequency features
 $F_h$ of the current iteration, so that high-frequency detail re-enters every update instead of
@@ -6,9 +6,11 @@ being washed out of a recurrent state. With $h = F_l$ (the hidden state after th
 input $x$ (RAFT's motion features, plus the neighbouring levels' states in a multi-level update):
 
 $$
+\begin{aligned}
 i &= \sigma(W_i * [h, x] + c_i), & f &= \sigma(W_f * [h, x] + c_f), \\
 g &= \tanh(W_g * [h, x] + c_g), & o &= \sigma(W_o * [h, x] + c_o), \\
 c &= f \odot F_h + i \odot g, & F_l' &= o \odot \tanh(c),
+\end{aligned}
 $$
 
 where $c_*$ are per-gate context biases (the paper's $b_{h*}$): the low-frequency context
