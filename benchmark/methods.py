@@ -452,7 +452,7 @@ def make_method(
         spec: ``"sgbm"``; a name from `list_models` (its shipped trained weights where
             `list_pretrained` has it, random weights otherwise); a kstereo
             checkpoint (``.safetensors``, `load_checkpoint`); an official
-            RAFT-Stereo checkpoint (``.pth``/``.pt``, `load_official_raft_stereo`).
+            RAFT-Stereo or IGEV-Stereo checkpoint (``.pth``/``.pt``, read by `load_model`).
         iters: update iterations for learned models.
         name: report name (default: the word, or `checkpoint_name` of a checkpoint: its file stem, or
             its run folder's name when the stem is generic such as ``model``).

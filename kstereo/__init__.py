@@ -3,7 +3,7 @@
 The top level holds the model door (`create_model`, `load_model`, `list_models`, from
 ``kstereo.models``) and the data types; the components live in
 submodules (loaded on first access): ``kstereo.wavelets``, ``kstereo.correlation``,
-``kstereo.encoders``, ``kstereo.attention``, ``kstereo.update``, ``kstereo.upsample``,
+``kstereo.cost_volume``, ``kstereo.encoders``, ``kstereo.attention``, ``kstereo.update``, ``kstereo.upsample``,
 ``kstereo.models``, ``kstereo.losses``, ``kstereo.metrics``, ``kstereo.augmentation``,
 ``kstereo.training``, ``kstereo.checkpoint``, ``kstereo.export``.
 
@@ -49,6 +49,7 @@ _SUBMODULES = {
     "augmentation",
     "checkpoint",
     "correlation",
+    "cost_volume",
     "encoders",
     "export",
     "losses",

@@ -26,6 +26,9 @@ Two implementations give the same lookups (to float rounding):
   which makes full-resolution Middlebury pairs cheap in memory; each lookup recomputes the
   correlation, so it costs more time.
 
+IGEV-Stereo's `CombinedGeometryVolume` samples its aggregated cost volume (along the disparity axis)
+and an unscaled all-pairs correlation with the same 1-D sampling.
+
 Convention:
     Correlation is computed in at least float32 (half-precision features are cast), as RAFT-Stereo
     does, also under autocast; float64 inputs stay float64. Disparities are positive and in pixels
@@ -44,6 +47,7 @@ from torch import Tensor, nn
 from kstereo.fast_paths import in_place_allowed
 
 __all__ = [
+    "CombinedGeometryVolume",
     "Correlation1D",
     "CorrelationLookup",
     "CorrelationPyramid1D",
@@ -247,17 +251,25 @@ def _lookup_padded(levels: list[Tensor], widths: list[int], disparity: Tensor, r
     """
     w1 = disparity.shape[-1]
     x = torch.arange(w1, device=disparity.device, dtype=disparity.dtype).view(1, 1, 1, w1)
-    steps = torch.arange(2 * radius + 2, device=disparity.device)
-    k = 2 * radius + 1
     out = []
     for level, (values, width) in enumerate(zip(levels, widths, strict=True)):
         p = ((x - disparity) / (2**level)).reshape(-1, 1)
-        p0 = torch.floor(p)
-        frac = p - p0
-        start = (p0.long() - radius).clamp(-(2 * radius + 2), width) + pad
-        window = torch.gather(values, 1, start + steps)
-        out.append(window[:, :k] * (1 - frac) + window[:, 1:] * frac)
+        out.append(_sample_padded(values, width, p, radius, pad))
     return torch.cat(out, dim=1)
+
+
+def _sample_padded(values: Tensor, width: int, p: Tensor, radius: int, pad: int) -> Tensor:
+    """Linear samples of padded rows at ``p + k``, ``k = -r..r``: ``(rows, 2r + 1)`` from ``(rows, width + 2 pad)``.
+
+    ``p`` is ``(rows, 1)``, in columns of the unpadded row; zero outside the row (the padding).
+    """
+    steps = torch.arange(2 * radius + 2, device=p.device)
+    k = 2 * radius + 1
+    p0 = torch.floor(p)
+    frac = p - p0
+    start = (p0.long() - radius).clamp(-(2 * radius + 2), width) + pad
+    window = torch.gather(values, 1, start + steps)
+    return window[:, :k] * (1 - frac) + window[:, 1:] * frac
 
 
 class CorrelationLookup:
@@ -389,6 +401,85 @@ class LightCorrelationPyramid1D(CorrelationLookup):
             corr = _lookup_padded(levels, widths, d, self.radius, self._pad)
             out[:, r0:r1] = corr.view(b, r1 - r0, w1, channels)
         return out.permute(0, 3, 1, 2)  # channels_last, no copy
+
+
+class CombinedGeometryVolume(CorrelationLookup):
+    r"""IGEV-Stereo's combined geometry encoding volume: a cost volume and all-pairs correlation, both looked up.
+
+    Two pyramids are built once: the aggregated cost volume ``G`` (``C`` channels over ``D`` disparities at
+    feature resolution, e.g. IGEV's geometry encoding volume) pooled by pairs along the disparity axis,
+    and the all-pairs correlation ``A[b, h, w_1, w_2] = <f_L, f_R>`` (**not** divided by ``sqrt(D)``, as
+    IGEV-Stereo computes it) pooled along ``w_2``. Each call samples ``2r + 1`` values per level and
+    channel from ``G_i`` at disparity index ``d / 2^i + k`` and from ``A_i`` at column ``(x - d) / 2^i + k``,
+    with linear interpolation and zero outside (the same 1-D sampling as `CorrelationPyramid1D`).
+
+    Convention:
+        The channels are ordered level by level; within a level the ``C · (2r + 1)`` volume samples
+        (channel outermost, offsets ascending) come before the ``2r + 1`` correlation samples
+        (IGEV-Stereo's ``Combined_Geo_Encoding_Volume`` order). Computed in at least float32.
+
+    Args:
+        f_left: left matching features.
+        f_right: right matching features.
+        volume: the cost volume at the features' resolution.
+        levels: pyramid levels (IGEV-Stereo: 2).
+        radius: lookup radius ``r`` (IGEV-Stereo: 4).
+
+    Shape:
+        - f_left, f_right: $(B, F, H, W)$
+        - volume: $(B, C, D, H, W)$
+        - disparity (call): $(B, 1, H, W)$, positive, in feature pixels
+        - Output (call): $(B, levels \cdot (C + 1) (2r + 1), H, W)$
+
+    Examples:
+        >>> f_l, f_r = torch.randn(1, 8, 4, 16), torch.randn(1, 8, 4, 16)
+        >>> geo = CombinedGeometryVolume(f_l, f_r, torch.randn(1, 2, 6, 4, 16), levels=2, radius=1)
+        >>> geo.out_channels, geo(torch.zeros(1, 1, 4, 16)).shape
+        (18, torch.Size([1, 18, 4, 16]))
+    """
+
+    def __init__(self, f_left: Tensor, f_right: Tensor, volume: Tensor, levels: int = 2, radius: int = 4) -> None:
+        _check_feature_pair(f_left, f_right)
+        _check_levels_radius(levels, radius)
+        KORNIA_CHECK_SHAPE(volume, ["B", "C", "D", "H", "W"], msg="volume: expected a (B, C, D, H, W) cost volume")
+        b, _, h, w = f_left.shape
+        if volume.shape[0] != b or tuple(volume.shape[-2:]) != (h, w):
+            raise ValueError(
+                f"volume: expected batch {b} and size {h}x{w} of the features, got shape {tuple(volume.shape)}"
+            )
+        self.levels, self.radius = levels, radius
+        self.volume_channels = int(volume.shape[1])
+        self._pad = 2 * radius + 2
+        a, bt = _operand_views(f_left, f_right)
+        self._corr, self._corr_widths = _padded_levels(a, bt, levels, self._pad, f_right.shape[-1], scale=1.0)
+        g = _at_least_float32(volume).permute(0, 3, 4, 1, 2).reshape(-1, volume.shape[2])  # (B H W C, D)
+        self._geo, self._geo_widths = [], []
+        for _ in range(levels):
+            self._geo.append(F.pad(g, (self._pad, self._pad)))
+            self._geo_widths.append(g.shape[-1])
+            d = g.shape[-1] // 2
+            g = (g[:, 0 : 2 * d : 2] + g[:, 1 : 2 * d : 2]) * 0.5
+
+    @property
+    def out_channels(self) -> int:
+        """Channels of a lookup: ``levels · (C + 1) · (2 · radius + 1)``."""
+        return self.levels * (self.volume_channels + 1) * (2 * self.radius + 1)
+
+    def __call__(self, disparity: Tensor) -> Tensor:
+        """Sample both pyramids around the current disparity; see the class docstring."""
+        b, _, h, w1 = disparity.shape
+        c = self.volume_channels
+        disparity = disparity.to(self._corr[0].dtype)
+        x = torch.arange(w1, device=disparity.device, dtype=disparity.dtype).view(1, 1, 1, w1)
+        out = []
+        for level in range(self.levels):
+            scale = 2**level
+            p_geo = (disparity / scale).reshape(-1, 1, 1).expand(-1, c, 1).reshape(-1, 1)
+            geo = _sample_padded(self._geo[level], self._geo_widths[level], p_geo, self.radius, self._pad)
+            out.append(geo.view(b * h * w1, -1))
+            p_corr = ((x - disparity) / scale).reshape(-1, 1)
+            out.append(_sample_padded(self._corr[level], self._corr_widths[level], p_corr, self.radius, self._pad))
+        return torch.cat(out, dim=1).view(b, h, w1, -1).permute(0, 3, 1, 2)
 
 
 def lookup_correlation_1d(

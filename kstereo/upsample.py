@@ -1,4 +1,4 @@
-"""Convex upsampling of low-resolution disparity, and padding to a multiple with exact unpadding.
+"""Convex and context upsampling of low-resolution disparity, and padding to a multiple with exact unpadding.
 
 Convex upsampling (RAFT) predicts, for every full-resolution pixel, softmax weights over the
 $3 \\times 3$ low-resolution neighbourhood of its coarse pixel, and takes the convex
@@ -10,6 +10,9 @@ d_{\\uparrow}(f y + i, f x + j) = f \\sum_{k=1}^{9}
 $$
 
 with zero outside the image (the neighbourhood is zero-padded, as ``F.unfold`` does).
+
+`context_upsample` (IGEV-Stereo) combines the same 3x3 neighbourhood with 9 weights predicted at full
+resolution instead.
 
 Convention:
     The mask has ``9 · f²`` channels ordered ``(k, i, j)``: neighbour ``k`` (row-major over the
@@ -23,7 +26,15 @@ import torch.nn.functional as F
 from kornia.core.check import KORNIA_CHECK_SHAPE
 from torch import Tensor, nn
 
-__all__ = ["ConvexUpsample", "InputPadder", "convex_upsample", "pad_to_multiple", "unpad"]
+__all__ = [
+    "ContextUpsample",
+    "ConvexUpsample",
+    "InputPadder",
+    "context_upsample",
+    "convex_upsample",
+    "pad_to_multiple",
+    "unpad",
+]
 
 
 def convex_upsample(disparity: Tensor, mask: Tensor, factor: int) -> Tensor:
@@ -98,6 +109,68 @@ class ConvexUpsample(nn.Module):
     def extra_repr(self) -> str:
         """Arguments shown in ``repr``."""
         return f"factor={self.factor}"
+
+
+def context_upsample(disparity: Tensor, weights: Tensor) -> Tensor:
+    """Upsample by a learned combination of the 3x3 coarse neighbours, with weights at full resolution.
+
+    IGEV-Stereo's ``context_upsample``: every full-resolution pixel takes its coarse pixel's 3x3
+    neighbourhood (zero outside the image) and combines it with its own 9 weights, predicted at full
+    resolution from image features ("superpixel" weights; IGEV-Stereo normalises them with a softmax).
+    Unlike `convex_upsample`, whose weights are predicted at low resolution and normalised here, the
+    weights are used as given. Values are multiplied by the factor ``f`` (disparity is measured in pixels).
+
+    Args:
+        disparity: low-resolution values (any number of channels), in low-resolution pixels.
+        weights: the 9 neighbour weights per full-resolution pixel (row-major over the 3x3 window).
+
+    Returns:
+        The upsampled values, in full-resolution pixels.
+
+    Shape:
+        - disparity: $(B, C, H, W)$
+        - weights: $(B, 9, f H, f W)$
+        - Output: $(B, C, f H, f W)$
+
+    Examples:
+        >>> d = torch.full((1, 1, 3, 3), 2.0)
+        >>> up = context_upsample(d, torch.full((1, 9, 12, 12), 1 / 9))
+        >>> up.shape, round(up[0, 0, 5, 5].item(), 4)  # centre: the mean of nine 2's, times 4
+        (torch.Size([1, 1, 12, 12]), 8.0)
+    """
+    KORNIA_CHECK_SHAPE(disparity, ["B", "C", "H", "W"], msg="disparity: expected (B, C, H, W)")
+    b, _, h, w = disparity.shape
+    fh, fw = weights.shape[-2:] if weights.dim() == 4 else (0, 0)
+    factor = fh // h if h else 0
+    if weights.dim() != 4 or weights.shape[:2] != (b, 9) or factor < 1 or (fh, fw) != (factor * h, factor * w):
+        raise ValueError(
+            f"weights: expected shape ({b}, 9, f*{h}, f*{w}) for an integer factor f, got {tuple(weights.shape)}"
+        )
+    return _context_upsample(disparity, weights, factor)
+
+
+def _context_upsample(disparity: Tensor, weights: Tensor, factor: int) -> Tensor:
+    b, c, h, w = disparity.shape
+    neighbours = F.unfold(factor * disparity, kernel_size=3, padding=1).view(b, c * 9, h, w)
+    neighbours = F.interpolate(neighbours, size=(factor * h, factor * w), mode="nearest")
+    return (neighbours.view(b, c, 9, factor * h, factor * w) * weights.unsqueeze(1)).sum(dim=2)
+
+
+class ContextUpsample(nn.Module):
+    """Module form of `context_upsample` (no parameters: the weights come with the call).
+
+    Shape:
+        - disparity: $(B, C, H, W)$; weights: $(B, 9, f H, f W)$
+        - Output: $(B, C, f H, f W)$
+
+    Examples:
+        >>> ContextUpsample()(torch.ones(1, 1, 2, 2), torch.full((1, 9, 8, 8), 1 / 9)).shape
+        torch.Size([1, 1, 8, 8])
+    """
+
+    def forward(self, disparity: Tensor, weights: Tensor) -> Tensor:
+        """Upsample ``disparity`` with the full-resolution ``weights``."""
+        return context_upsample(disparity, weights)
 
 
 def _padding_for(height: int, width: int, multiple: int, placement: str) -> tuple[int, int, int, int]:

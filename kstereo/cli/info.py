@@ -37,7 +37,7 @@ def model_info(model: Any) -> dict[str, Any]:
         else {},
         "parameters": {**groups, "total": total},
     }
-    if "E_h" in groups:
+    if "E_h" in groups and getattr(model, "model_name", "").startswith("wavelet_raft"):  # the paper's figures
         ours = {
             "E_l": groups["E_l"],
             "E_h": groups["E_h"],

@@ -18,15 +18,21 @@ from kstereo.models._registry import (
     register_model,
 )
 from kstereo.models.base import IterationState, IterativeModelConfig, IterativeStereoModel, prepare_initial_disparity
+from kstereo.models.igev_stereo import IGEVStereo, IGEVStereoConfig
 from kstereo.models.official import RAFT_STEREO_OFFICIAL, load_official_raft_stereo, official_state_dict_to_kstereo
+from kstereo.models.official_igev import IGEV_STEREO_OFFICIAL, load_official_igev_stereo
 from kstereo.models.raft_stereo import RAFTStereo, RAFTStereoConfig
 from kstereo.models.warm_start import WarmStartReport, warm_start_from_raft_stereo
+from kstereo.models.wavelet_igev import WaveletIGEV, WaveletIGEVConfig
 from kstereo.models.wavelet_raft import WaveletRAFT, WaveletRAFTConfig
 
 __all__ = [
+    "IGEV_STEREO_OFFICIAL",
     "OFFICIAL_SUFFIXES",
     "RAFT_STEREO_OFFICIAL",
     "CheckpointFormat",
+    "IGEVStereo",
+    "IGEVStereoConfig",
     "IterationState",
     "IterativeModelConfig",
     "IterativeStereoModel",
@@ -34,6 +40,8 @@ __all__ = [
     "RAFTStereo",
     "RAFTStereoConfig",
     "WarmStartReport",
+    "WaveletIGEV",
+    "WaveletIGEVConfig",
     "WaveletRAFT",
     "WaveletRAFTConfig",
     "config_from_dict",
@@ -43,6 +51,7 @@ __all__ = [
     "list_models",
     "list_pretrained",
     "load_model",
+    "load_official_igev_stereo",
     "load_official_raft_stereo",
     "official_state_dict_to_kstereo",
     "prepare_initial_disparity",

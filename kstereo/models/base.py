@@ -13,8 +13,14 @@ norms, iterations, with their checks), and the forward pass of `IterativeStereoM
 - ``upsample_mask(state)``: the convex-upsampling logits for the current state (default: the update
   block's mask head on the finest state).
 
-:class:`IterativeStereoModel` then provides the forward pass: input checks, padding to
-``size_divisor`` and exact cropping, the initial disparity, ``iters`` updates
+Hosts that start or finish differently override three more hooks (IGEV-Stereo does all three):
+``initial_disparity(state, init_disparity)`` (default: `prepare_initial_disparity`, zeros without a
+given start), ``upsample(state, disparity)`` (default: convex upsampling with ``upsample_mask``) and
+``initial_predictions(state)`` (full-resolution predictions put before the iterations in ``sequence``;
+default none).
+
+[`IterativeStereoModel`][kstereo.models.base.IterativeStereoModel] then provides the forward pass: input checks, padding
+to ``size_divisor`` and exact cropping, the initial disparity, ``iters`` updates
 ``d_k = d_{k-1} + Δd_k`` (``d`` detached at the start of each iteration, as RAFT does), convex
 upsampling of the iterations that are returned, and an adaptive mode that stops once the mean
 ``|Δd|`` at the update resolution falls below a tolerance.
@@ -182,9 +188,9 @@ class IterativeStereoModel(nn.Module):
     ``update_block`` (a `MultiLevelUpdate`) and a ``context_proj`` they inherit `initial_state`, `update`
     and `upsample_mask`. They may override `size_divisor`.
 
-    The images are handed to :meth:`prepare` in ``channels_last`` memory format (what oneDNN's CPU
-    convolutions prefer; every kstereo component keeps it); set the attribute ``channels_last = False``
-    on a model to pass them as they come. The values do not depend on it.
+    The images are handed to [`prepare`][kstereo.models.base.IterativeStereoModel.prepare] in ``channels_last`` memory
+    format (what oneDNN's CPU convolutions prefer; every kstereo component keeps it); set the attribute
+    ``channels_last = False`` on a model to pass them as they come. The values do not depend on it.
 
     Shape:
         - left, right: $(B, 3, H, W)$ (or 1 channel), float in ``[0, 1]``, any size
@@ -247,7 +253,26 @@ class IterativeStereoModel(nn.Module):
 
     def upsample_mask(self, state: IterationState) -> Tensor:
         """Convex-upsampling logits ``(B, 9 f², h, w)`` from the finest hidden state."""
-        return self.update_block.mask_head(state.hidden[0])
+        return cast(Tensor, self.update_block.mask_head(state.hidden[0]))
+
+    def initial_disparity(self, state: IterationState, init_disparity: Tensor | None) -> Tensor:
+        """The disparity the first update starts from, at the update resolution (`prepare_initial_disparity`).
+
+        Hosts that regress their own start (IGEV-Stereo, from its cost volume) use it where the caller
+        gives no ``init_disparity``.
+        """
+        return prepare_initial_disparity(init_disparity, state.hidden[0], self.factor)
+
+    def upsample(self, state: IterationState, disparity: Tensor) -> Tensor:
+        """Full-resolution disparity of the padded input (default: convex upsampling with `upsample_mask`)."""
+        return convex_upsample(disparity, self.upsample_mask(state).contiguous(), self.factor)
+
+    def initial_predictions(self, state: IterationState) -> list[Tensor]:
+        """Full-resolution predictions (of the padded input) that precede the iterations in ``sequence``.
+
+        Default none; IGEV-Stereo returns its initial disparity there when configured to.
+        """
+        return []
 
     def forward(
         self,
@@ -317,9 +342,9 @@ class IterativeStereoModel(nn.Module):
             left = left.contiguous(memory_format=torch.channels_last)
             right = right.contiguous(memory_format=torch.channels_last)
         state = self.prepare(2 * left - 1, 2 * right - 1)
-        disparity = prepare_initial_disparity(init_disparity, state.hidden[0], factor)
+        disparity = self.initial_disparity(state, init_disparity)
 
-        sequence: list[Tensor] = []
+        sequence = [unpad(p, pads) for p in self.initial_predictions(state)] if want_sequence else []
         final = disparity
         ran = 0
         for it in range(iters):
@@ -330,7 +355,7 @@ class IterativeStereoModel(nn.Module):
             converged = tolerance is not None and bool(delta.detach().abs().mean() < tolerance)
             last = it == iters - 1 or converged
             if want_sequence or last:
-                final = unpad(convex_upsample(disparity, self.upsample_mask(state).contiguous(), factor), pads)
+                final = unpad(self.upsample(state, disparity), pads)
                 if want_sequence:
                     sequence.append(final)
             if converged:

@@ -1,6 +1,6 @@
 r"""Wavelet-RAFT: RAFT-Stereo with a wavelet context path and the high-frequency preservation update.
 
-The paper's Algorithm 2, built from kstereo's components:
+The paper's pipeline algorithm ("Ours"), built from kstereo's components:
 
 1. $f_L, f_R = E_f(I_L, I_R)$ and the all-pairs correlation pyramid, exactly as RAFT-Stereo;
 2. $I^i_{LL}, I^i_{LH}, I^i_{HL}, I^i_{HH} = \mathrm{DWT}(I^{i-1}_{LL})$, $i = 1, 2, 3$ (Haar, orthonormal);
@@ -39,7 +39,7 @@ from kstereo.models.raft_stereo import SMALL_WIDTHS
 from kstereo.update import MultiLevelUpdate
 from kstereo.wavelets import dwt_pyramid, haar_dwt2d
 
-__all__ = ["WaveletRAFT", "WaveletRAFTConfig"]
+__all__ = ["WaveletRAFT", "WaveletRAFTConfig", "wavelet_inputs"]
 
 UPDATE_OPERATORS = ("hp_lstm", "gru")
 FH_SOURCES = ("unet", "two_layer_conv", "none")
@@ -101,11 +101,32 @@ class WaveletRAFTConfig(IterativeModelConfig):
             raise ValueError(f"lsa_form must be one of {LSA_FORMS}, got {self.lsa_form!r}")
 
 
+def wavelet_inputs(image: Tensor) -> tuple[Tensor, list[Tensor]]:
+    """The wavelet framework's inputs of ``E_l`` and ``E_h`` (see the module's input-scaling convention).
+
+    Returns:
+        $I^1_{LL} / 2$ and, per DWT level ``i = 1, 2, 3``, the concatenated ``[LH, HL, HH]`` divided by $2^{i-1}$.
+
+    Shape:
+        - image: $(B, C, H, W)$ in ``[-1, 1]``, ``H`` and ``W`` multiples of 8
+        - Output: $(B, C, H / 2, W / 2)$ and a list of $(B, 3 C, H / 2^i, W / 2^i)$
+
+    Examples:
+        >>> low, bands = wavelet_inputs(torch.zeros(1, 3, 16, 16))
+        >>> low.shape, [tuple(b.shape[1:]) for b in bands]
+        (torch.Size([1, 3, 8, 8]), [(9, 8, 8), (9, 4, 4), (9, 2, 2)])
+    """
+    ll1, highs1 = haar_dwt2d(image)
+    _, coarser = dwt_pyramid(ll1, 2)
+    bands = [torch.cat(highs1, dim=1)] + [torch.cat(h, dim=1) / 2 ** (i + 1) for i, h in enumerate(coarser)]
+    return ll1 / 2, bands
+
+
 class WaveletRAFT(IterativeStereoModel):
     """Wavelet-RAFT (see the module docstring), with every ablation of the paper as a config option.
 
     Args:
-        config: a :class:`WaveletRAFTConfig`.
+        config: a [`WaveletRAFTConfig`][kstereo.models.wavelet_raft.WaveletRAFTConfig].
 
     Attributes:
         feature_encoder: $E_f$.
@@ -177,10 +198,7 @@ class WaveletRAFT(IterativeStereoModel):
 
     def decompose(self, image: Tensor) -> tuple[Tensor, list[Tensor]]:
         """The scaled DWT inputs: $I^1_{LL} / 2$ and the concatenated high bands per level, level ``i`` / $2^{i-1}$."""
-        ll1, highs1 = haar_dwt2d(image)
-        _, coarser = dwt_pyramid(ll1, 2)
-        bands = [torch.cat(highs1, dim=1)] + [torch.cat(h, dim=1) / 2 ** (i + 1) for i, h in enumerate(coarser)]
-        return ll1 / 2, bands
+        return wavelet_inputs(image)
 
     def high_frequency_features(self, bands: list[Tensor], hidden: list[Tensor]) -> list[Tensor] | None:
         """$F_h$ per update level: zeros for the HP-LSTM when ``fh_source="none"``, ``None`` for the GRU then."""

@@ -153,6 +153,8 @@ class MultiLevelUpdate(nn.Module):
         motion_channels: encoded motion channels (RAFT-Stereo: 126).
         motion_width: width of the motion encoder's two paths (RAFT-Stereo: 64).
         head_width: hidden width of the disparity and mask heads (RAFT-Stereo: 256).
+        mask_head: a module to use as ``mask_head`` instead of the convex-upsampling mask head (e.g.
+            IGEV-Stereo's mask features, which its context upsampler turns into weights).
 
     Shape:
         - hidden: list of $(B, C_l, H / 2^l, W / 2^l)$
@@ -183,6 +185,7 @@ class MultiLevelUpdate(nn.Module):
         motion_channels: int = 126,
         motion_width: int = 64,
         head_width: int = 256,
+        mask_head: nn.Module | None = None,
     ) -> None:
         super().__init__()
         if not callable(cell) and cell not in CELLS:
@@ -215,7 +218,7 @@ class MultiLevelUpdate(nn.Module):
             for i in range(num_levels)
         )
         self.disparity_head = DisparityHead(hd[0], head_width)
-        self.mask_head = UpsampleMaskHead(hd[0], factor, head_width)
+        self.mask_head: nn.Module = mask_head if mask_head is not None else UpsampleMaskHead(hd[0], factor, head_width)
 
     @property
     def needs_f_h(self) -> bool:
@@ -319,7 +322,7 @@ class MultiLevelGRUUpdate(MultiLevelUpdate):
 
 
 class HighFrequencyPreservationUpdate(MultiLevelUpdate):
-    r"""The HPU (paper §3.4): `MultiLevelUpdate` with the IFA and the ``"hp_lstm"`` cell at every level.
+    r"""The HPU (high-frequency preservation update): `MultiLevelUpdate`, IFA and ``"hp_lstm"`` cell at every level.
 
     At every level and iteration $k$: $(F_l', F_h') = \mathrm{IFA}(F_l^{k-1}, F_h)$, then
     $F_l^k = \mathrm{HP\text{-}LSTM}(F_l' \mid F_h', x)$, where $F_h$ is the high-frequency extractor's

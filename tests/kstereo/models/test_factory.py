@@ -35,7 +35,9 @@ def test_a_name_gives_the_registered_model_with_random_weights():
     assert model.config.hidden_dims == (16, 16, 16) and model.training
     same = kstereo.create_model("raft_stereo", **TINY)
     assert same.config == model.config and type(same) is type(model)
-    with pytest.raises(ValueError, match=r"unknown model 'nope'; available models: raft_stereo, .*\.safetensors"):
+    with pytest.raises(
+        ValueError, match=r"unknown model 'nope'; available models: (.*, )?raft_stereo, .*\.safetensors"
+    ):
         load_model("nope")
     with pytest.raises(ValueError, match=r"create_model\('raft_stereo'\): unknown option\(s\) widths"):
         load_model("raft_stereo", widths=3)
