@@ -5,7 +5,7 @@ With no arguments it runs OpenCV's SGBM and every model that ships trained weigh
 Middlebury "Motorcycle" pair (no download) and prints the Markdown table. Methods are ``sgbm``,
 registry models (their shipped weights where they have some, else random weights: the table's
 ``weights`` column says which), kstereo checkpoints
-(``.safetensors``) and official RAFT-Stereo checkpoints (``.pth``), or folders of predictions.
+(``.safetensors``) and official RAFT-Stereo or IGEV-Stereo checkpoints (``.pth``), or folders of predictions.
 
 Examples::
 
@@ -75,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=[],
         metavar="PATH",
-        help="checkpoints to evaluate as extra methods: kstereo .safetensors or official RAFT-Stereo .pth; "
+        help="checkpoints to evaluate as extra methods: kstereo .safetensors or official RAFT-Stereo/IGEV-Stereo .pth; "
         "named after the file stem, or the run folder when the stem is generic (runs/a/model.safetensors: a); "
         "NAME=PATH names one",
     )

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--checkpoint", help="a kstereo checkpoint (.safetensors)")
-    source.add_argument("--official", help="an official RAFT-Stereo checkpoint (.pth)")
+    source.add_argument("--official", help="an official RAFT-Stereo or IGEV-Stereo checkpoint (.pth)")
     parser.add_argument("--height", type=int, default=384, help="input height of the graph (default %(default)s)")
     parser.add_argument("--width", type=int, default=1248, help="input width of the graph (default %(default)s)")
     parser.add_argument("--iters", type=int, default=None, help="update iterations in the graph (default: the model's)")

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "random weights otherwise (default: wavelet_raft_small when its weights ship, else raft_stereo)",
     )
     source.add_argument("--checkpoint", help="a kstereo checkpoint (.safetensors)")
-    source.add_argument("--official", help="an official RAFT-Stereo checkpoint (.pth)")
+    source.add_argument("--official", help="an official RAFT-Stereo or IGEV-Stereo checkpoint (.pth)")
     parser.add_argument("--iters", type=int, default=None, help="update iterations (default: the model's)")
     parser.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N, auto, ...")
     parser.add_argument("--no-preview", action="store_true", help="do not write the colour preview PNG")

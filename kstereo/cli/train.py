@@ -95,7 +95,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--init",
         metavar="CHECKPOINT",
-        help="start from these weights (fine-tuning): a kstereo .safetensors or an official RAFT-Stereo .pth",
+        help="start from these weights (fine-tuning): a kstereo .safetensors or an official RAFT-Stereo or "
+        "IGEV-Stereo .pth",
     )
     run.add_argument(
         "--data",

@@ -403,6 +403,30 @@ def test_official_model_at_the_fixture_size_equals_pytorch_and_the_official_outp
 
 
 @pytest.mark.slow
+def test_official_igev_stereo_at_the_fixture_size_equals_pytorch_and_the_official_output(
+    shared_dir, official_fixture_dir, tmp_path
+):
+    # about 70-90 s on a loaded 2-core CPU: the 3-D hourglass, the 5-D group-wise volume and its lookup
+    from PIL import Image
+
+    from kstereo.models import load_official_igev_stereo
+
+    def image(name):
+        a = np.array(Image.open(official_fixture_dir / name).convert("RGB"))
+        return torch.from_numpy(a).permute(2, 0, 1)[None].float() / 255
+
+    igev_dir = shared_dir / "fixtures" / "igev_stereo_official"
+    model = load_official_igev_stereo(igev_dir / "igev-sceneflow-config-random.pth")
+    result = export_onnx(model, tmp_path / "igev.onnx", 160, 320, iters=2)
+    assert result.max_abs_diff <= TOL
+    pair = image("left.png"), image("right.png")
+    assert compare_onnx(result.path, model, *pair, iters=2).max_abs_diff <= TOL
+    official = np.load(igev_dir / "igev-disparity-sequence.npy")[1]  # after the second update
+    diff = np.abs(run_onnx(result.path, *pair)[0, 0].numpy() - official)
+    assert diff.max() <= TOL and diff.mean() < 1e-4
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("dynamic", [False, True])
 def test_dynamo_exporter_matches_pytorch(dynamic, tmp_path):
     pytest.importorskip("onnxscript")

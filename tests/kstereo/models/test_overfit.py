@@ -1,4 +1,4 @@
-"""Both models can learn: a short overfit on one synthetic pair with exact disparity halves the EPE."""
+"""Every model family can learn: a short overfit on one synthetic pair with exact disparity halves the EPE."""
 
 import pytest
 import torch
@@ -18,11 +18,20 @@ def _epe(model, sample, iters):
     return (out.disparity - sample.disparity[None]).abs()[sample.valid[None]].mean().item()
 
 
-@pytest.mark.parametrize("name", ["raft_stereo", "wavelet_raft"])
+# IGEV's volume narrowed to the scene (disparities up to 12 px): with the default 192 (48 candidates at
+# 1/4) on a 16-column 1/4 map most candidates lie outside the image, the soft-argmin of the random
+# volume starts at about 80 px, and halving that is nearly automatic (measured, seed 0: igev_stereo ends at
+# 1.2 px, wavelet_igev_gru at 2.6 px, against 2.15 px for an all-zero prediction). With 32 the start is
+# about 10 px and after 80 steps igev_stereo, wavelet_igev_gru, wavelet_igev end at 0.87, 1.22, 0.55 px
+# (0.08, 0.13, 0.05 of the start; seed 0, one thread).
+OVERRIDES = {name: {"max_disp": 32} for name in ("igev_stereo", "wavelet_igev", "wavelet_igev_gru")}
+
+
+@pytest.mark.parametrize("name", ["raft_stereo", "wavelet_raft", "igev_stereo", "wavelet_igev", "wavelet_igev_gru"])
 def test_short_overfit_halves_the_epe(name):
     torch.manual_seed(0)
     sample = make_scene(32, 64, max_disparity=12, seed=3)
-    model = kstereo.create_model(name).train()
+    model = kstereo.create_model(name, **OVERRIDES.get(name, {})).train()
     freeze_batch_norm(model)  # the paper's recipe: batch norm frozen, so eval == train behaviour
     optimizer = torch.optim.AdamW(model.parameters(), lr=5e-4)
     before = _epe(model, sample, iters=4)
