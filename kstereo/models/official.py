@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from kstereo.models._factory import create_model, load_official, read_state_dict
 from kstereo.models._registry import CheckpointFormat, register_checkpoint_format
@@ -259,6 +259,21 @@ def checkpoint_filter_fn(sd: Mapping[str, Tensor], model: torch.nn.Module) -> di
     """
     assert isinstance(model, RAFTStereo)
     mapped, unexpected, _ = official_state_dict_to_kstereo(sd, model.config)
+    name = getattr(model, "model_name", "raft_stereo")
+    return fit_mapped_state_dict(mapped, unexpected, model, f"RAFT-Stereo ({name})")
+
+
+def fit_mapped_state_dict(
+    mapped: dict[str, Tensor], unexpected: list[str], model: nn.Module, label: str
+) -> dict[str, Tensor]:
+    """``mapped`` (official tensors under kstereo keys) if it fits ``model`` key for key and shape for shape.
+
+    Shared by the official importers (RAFT-Stereo, IGEV-Stereo).
+
+    Raises:
+        ValueError: ``the state dict does not fit <label>: ...``, naming the missing kstereo keys, the
+            unexpected official keys (``unexpected`` and mapped keys the model lacks) and the shape mismatches.
+    """
     expected = model.state_dict()
     missing = sorted(k for k in expected if k not in mapped)
     extra = sorted(k for k in mapped if k not in expected)
@@ -272,11 +287,10 @@ def checkpoint_filter_fn(sd: Mapping[str, Tensor], model: torch.nn.Module) -> di
         if missing:
             parts.append(f"missing kstereo keys: {_format_keys(missing)}")
         if unexpected or extra:
-            parts.append(f"unexpected official keys: {_format_keys(unexpected + extra)}")
+            parts.append(f"unexpected official keys: {_format_keys(list(unexpected) + extra)}")
         if shape_errors:
             parts.append(f"shape mismatches: {_format_keys(shape_errors)}")
-        name = getattr(model, "model_name", "raft_stereo")
-        raise ValueError("the state dict does not fit RAFT-Stereo (" + name + "): " + "; ".join(parts))
+        raise ValueError(f"the state dict does not fit {label}: " + "; ".join(parts))
     return mapped
 
 

@@ -32,7 +32,7 @@ from torch import Tensor, nn
 from kstereo.models._factory import load_official, read_state_dict
 from kstereo.models._registry import CheckpointFormat, register_checkpoint_format
 from kstereo.models.igev_stereo import IGEVStereo, IGEVStereoConfig
-from kstereo.models.official import _residual_block_map, _trunk_map
+from kstereo.models.official import _residual_block_map, _trunk_map, fit_mapped_state_dict
 
 __all__ = [
     "IGEV_STEREO_OFFICIAL",
@@ -196,11 +196,6 @@ def igev_state_dict_to_kstereo(
     return out, unexpected
 
 
-def _format_keys(keys: list[str], limit: int = 8) -> str:
-    shown = ", ".join(keys[:limit])
-    return shown + (f", ... ({len(keys)} in all)" if len(keys) > limit else "")
-
-
 def checkpoint_filter_fn(sd: Mapping[str, Tensor], model: nn.Module) -> dict[str, Tensor]:
     """The official tensors under ``model``'s keys (`igev_state_dict_to_kstereo`), every key accounted for.
 
@@ -210,24 +205,7 @@ def checkpoint_filter_fn(sd: Mapping[str, Tensor], model: nn.Module) -> dict[str
     if not isinstance(model, IGEVStereo):
         raise ValueError(f"the IGEV-Stereo format maps onto IGEVStereo, got {type(model).__name__}")
     mapped, unexpected = igev_state_dict_to_kstereo(sd, model.config)
-    expected = model.state_dict()
-    missing = sorted(k for k in expected if k not in mapped)
-    extra = sorted(k for k in mapped if k not in expected)
-    shape_errors = [
-        f"{k} {tuple(mapped[k].shape)} vs {tuple(expected[k].shape)}"
-        for k in expected
-        if k in mapped and mapped[k].shape != expected[k].shape
-    ]
-    if missing or unexpected or extra or shape_errors:
-        parts = []
-        if missing:
-            parts.append(f"missing kstereo keys: {_format_keys(missing)}")
-        if unexpected or extra:
-            parts.append(f"unexpected official keys: {_format_keys(unexpected + extra)}")
-        if shape_errors:
-            parts.append(f"shape mismatches: {_format_keys(shape_errors)}")
-        raise ValueError("the state dict does not fit IGEV-Stereo (igev_stereo): " + "; ".join(parts))
-    return mapped
+    return fit_mapped_state_dict(mapped, unexpected, model, "IGEV-Stereo (igev_stereo)")
 
 
 def _identify(sd: Mapping[str, Tensor]) -> bool:
