@@ -310,7 +310,7 @@ def test_cli_exports_and_reports_the_agreement(tiny_checkpoint, tmp_path, capsys
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--model", "nope"], "unknown model 'nope'; available models: raft_stereo"),
+        (["--model", "nope"], "unknown model 'nope'; available models: igev_stereo, raft_stereo,"),
         (["--model", "wavelet_raft", "--checkpoint", "CKPT"], "holds a 'raft_stereo' model, not 'wavelet_raft'"),
         (["--checkpoint", "CKPT", "--iters", "0"], "--iters must be at least 1, got 0"),
         (["--checkpoint", "CKPT", "--width", "-4"], "--width must be at least 1, got -4"),
