@@ -40,6 +40,7 @@ from benchmark.baselines import (
 )
 from benchmark.predictions import find_prediction, frame_name, read_prediction
 from kstereo.models.base import IterativeStereoModel
+from kstereo.precision import PRECISIONS, inference_autocast
 from kstereo.types import StereoSample
 from kstereo.upsample import pad_to_multiple, unpad
 
@@ -118,7 +119,17 @@ class ModelMethod(Method):
             ``pad_to=`` for an `IterativeStereoModel`).
         name: report name.
         weights: provenance of the weights.
-        iters: update iterations (``None``: the model's default).
+        iters: update iterations (``None``: the model's default); with ``tolerance``, the most that run.
+        precision: ``"fp32"`` or ``"bf16"`` (`kstereo.precision.inference_autocast`: the forward under
+            ``torch.autocast`` with bfloat16; the outputs are returned as float32).
+        tolerance: adaptive iterations: stop once the mean ``|Δd|`` of an iteration falls below this
+            (pixels of the update resolution; see `IterativeStereoModel.forward`); ``None``: always run
+            ``iters``. Only for an `IterativeStereoModel`. `iterations_run` records how many ran per
+            batch.
+
+    Raises:
+        ValueError: for a precision other than fp32/bf16, a tolerance that is not positive, or a
+            tolerance for a model that is not an `IterativeStereoModel`.
 
     Examples:
         >>> from kstereo.types import StereoOutput
@@ -133,10 +144,33 @@ class ModelMethod(Method):
 
     iterative = True
 
-    def __init__(self, model: nn.Module, name: str, weights: str, iters: int | None = None) -> None:
+    def __init__(
+        self,
+        model: nn.Module,
+        name: str,
+        weights: str,
+        iters: int | None = None,
+        precision: str = "fp32",
+        tolerance: float | None = None,
+    ) -> None:
         super().__init__(name, weights)
+        if precision not in PRECISIONS:
+            raise ValueError(
+                f"ModelMethod {name!r}: precision must be one of {', '.join(PRECISIONS)}; got {precision!r}"
+            )
+        if tolerance is not None and not tolerance > 0:
+            raise ValueError(f"ModelMethod {name!r}: tolerance must be positive, got {tolerance}")
+        if tolerance is not None and not isinstance(model, IterativeStereoModel):
+            raise ValueError(
+                f"ModelMethod {name!r}: a tolerance (adaptive iterations) needs an IterativeStereoModel, "
+                f"got {type(model).__name__}"
+            )
         self.model = model.eval()
         self.iters = iters
+        self.precision = precision
+        self.tolerance = tolerance
+        #: update iterations that ran, one entry per predicted batch
+        self.iterations_run: list[int] = []
 
     def to(self, device: torch.device) -> ModelMethod:
         """Move the model to ``device``."""
@@ -154,25 +188,33 @@ class ModelMethod(Method):
         kwargs: dict[str, Any] = {"return_sequence": return_sequence}
         if self.iters is not None:
             kwargs["iters"] = self.iters
-        with torch.inference_mode():
+        if self.tolerance is not None:
+            kwargs["tolerance"] = self.tolerance
+        with torch.inference_mode(), inference_autocast(self.precision, sample.left.device):
             if self.pads_itself(pad_multiple):
                 out = self.model(sample.left, sample.right, pad_to=pad_multiple, **kwargs)
-                return Prediction(out.disparity, None, list(out.sequence))
+                self.iterations_run.append(int(out.iterations))
+                return Prediction(out.disparity.float(), None, [d.float() for d in out.sequence])
             left, pads = pad_to_multiple(sample.left, pad_multiple)
             right, _ = pad_to_multiple(sample.right, pad_multiple)
             out = self.model(left, right, **kwargs)
+        self.iterations_run.append(int(getattr(out, "iterations", self.iters or 0)))
         for d in (out.disparity, *out.sequence):
             if tuple(d.shape[-2:]) != tuple(left.shape[-2:]):
                 raise ValueError(
                     f"ModelMethod {self.name!r}: the predictor returned size {tuple(d.shape[-2:])} for a padded "
                     f"input of {tuple(left.shape[-2:])}"
                 )
-        return Prediction(unpad(out.disparity, pads), None, [unpad(d, pads) for d in out.sequence])
+        return Prediction(unpad(out.disparity.float(), pads), None, [unpad(d.float(), pads) for d in out.sequence])
 
     def describe(self) -> dict[str, Any]:
-        """Name, weights, class, iterations and the model's config where it has one."""
+        """Name, weights, class, iterations, precision, tolerance and the model's config where it has one."""
         info = super().describe()
         info["iters"] = self.iters
+        info["precision"] = self.precision
+        if self.tolerance is not None:
+            info["tolerance"] = self.tolerance
+            info["mean_iterations"] = sum(self.iterations_run) / max(len(self.iterations_run), 1)
         config = getattr(self.model, "config", None)
         if config is not None:
             info["model"] = getattr(self.model, "model_name", type(self.model).__name__)
@@ -439,6 +481,8 @@ def make_method(
     protocol: SearchRange | None = None,
     sgbm_params: SGBMParams | None = None,
     fixed_range: bool = False,
+    precision: str = "fp32",
+    tolerance: float | None = None,
 ) -> Method:
     """Build a method from a word: ``sgbm``, a registry model name, or a checkpoint path.
 
@@ -461,6 +505,8 @@ def make_method(
         sgbm_params: ``sgbm``'s parameters (default `SGBMParams`); its ``num_disparities`` is the
             fallback range.
         fixed_range: ``sgbm`` searches ``sgbm_params.num_disparities`` on every frame.
+        precision: learned models' precision (`ModelMethod`: ``"fp32"`` or ``"bf16"``).
+        tolerance: learned models' adaptive-iteration tolerance (`ModelMethod`).
 
     Returns:
         The method.
@@ -481,6 +527,8 @@ def make_method(
         return DataRangeSGBMMethod(protocol, sgbm_params, name or "sgbm", fixed_range=fixed_range)
     if sgbm_params is not None or fixed_range:
         raise ValueError(f"make_method({spec!r}): sgbm_params and fixed_range apply to 'sgbm' only")
+    if precision not in PRECISIONS:  # before loading anything
+        raise ValueError(f"make_method({spec!r}): precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
     from kstereo.models import OFFICIAL_SUFFIXES, list_models, list_pretrained, load_model
 
     path = Path(spec)
@@ -493,4 +541,5 @@ def make_method(
             "a kstereo checkpoint (.safetensors) or an official checkpoint (.pth/.pt)"
         )
     model = load_model(spec, pretrained=not is_file and spec in list_pretrained())
-    return ModelMethod(model, name or (checkpoint_name(path) if is_file else spec), str(model.weights_info), iters)
+    label = name or (checkpoint_name(path) if is_file else spec)
+    return ModelMethod(model, label, str(model.weights_info), iters, precision=precision, tolerance=tolerance)

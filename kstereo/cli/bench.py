@@ -36,6 +36,7 @@ import sys
 from typing import Any
 
 from kstereo.cli import CLIError
+from kstereo.cli._inference import add_inference_arguments, check_inference_arguments
 
 HELP = "benchmark methods (sgbm, models, checkpoints, prediction folders) on a dataset and print a comparison table"
 
@@ -80,6 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "NAME=PATH names one",
     )
     parser.add_argument("--iters", type=int, default=None, help="update iterations of learned models (default: theirs)")
+    add_inference_arguments(parser)
     parser.add_argument("--out", default=None, metavar="DIR", help="write JSON/CSV/Markdown reports into DIR")
     parser.add_argument("--png", action="store_true", help="also write per-frame PNGs (colour disparity, error map)")
     parser.add_argument(
@@ -194,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.iters is not None and args.iters < 1:
         raise CLIError(f"--iters must be at least 1, got {args.iters}")
+    check_inference_arguments(args)
     if args.max_frames is not None and args.max_frames < 1:
         raise CLIError(f"--max-frames must be at least 1, got {args.max_frames}")
     if (args.png or args.convergence) and args.out is None:
@@ -223,7 +226,8 @@ def run(args: argparse.Namespace) -> int:
     sgbm = {"protocol": protocol, **_sgbm_options(args.sgbm)}  # SGBM searches the range the protocol gives
 
     def build(name: str | None, spec: str) -> Method:
-        return make_method(spec, args.iters, name, **(sgbm if spec == "sgbm" else {}))
+        learned = {"precision": args.precision, "tolerance": args.tolerance}
+        return make_method(spec, args.iters, name, **(sgbm if spec == "sgbm" else learned))
 
     if args.predictions:
         methods: list[Method] = [PredictionsMethod(spec, name) for name, spec in map(_named, args.predictions)]

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from kstereo.cli import CLIError
+from kstereo.cli._inference import add_inference_arguments, check_inference_arguments
 from kstereo.io import atomic_write
 
 HELP = "predict the disparity of a stereo pair (writes .pfm, .npy or KITTI .png, plus a colour preview)"
@@ -32,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--checkpoint", help="a kstereo checkpoint (.safetensors)")
     source.add_argument("--official", help="an official RAFT-Stereo or IGEV-Stereo checkpoint (.pth)")
     parser.add_argument("--iters", type=int, default=None, help="update iterations (default: the model's)")
+    add_inference_arguments(parser)
     parser.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N, auto, ...")
     parser.add_argument("--no-preview", action="store_true", help="do not write the colour preview PNG")
     parser.add_argument(
@@ -106,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(f"output folder does not exist: {output.parent}")
     if args.iters is not None and args.iters < 1:
         raise CLIError(f"--iters must be at least 1, got {args.iters}")
+    check_inference_arguments(args)
     targets = [("disparity", output)] + ([] if args.no_preview else [("preview", preview_path(output))])
     inputs = [("left image", args.left), ("right image", args.right)]
     inputs += [("checkpoint", args.checkpoint), ("checkpoint", args.official)]
@@ -127,9 +130,19 @@ def run(args: argparse.Namespace) -> int:
             f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} ({args.left}) "
             f"vs {right.shape[-1]}x{right.shape[-2]} ({args.right})"
         )
+    from kstereo.models.base import IterativeStereoModel
+    from kstereo.precision import inference_autocast
+
     model = _load_model(args).to(device)
-    with torch.inference_mode():
-        out = model(left[None].to(device), right[None].to(device), iters=args.iters)
+    adaptive: dict[str, float] = {}
+    if args.tolerance is not None:
+        if not isinstance(model, IterativeStereoModel):
+            raise CLIError(f"--tolerance needs an iterative kstereo model, got {type(model).__name__}")
+        adaptive["tolerance"] = args.tolerance
+    with torch.inference_mode(), inference_autocast(args.precision, device):
+        out = model(left[None].to(device), right[None].to(device), iters=args.iters, **adaptive)
+    if args.tolerance is not None:
+        print(f"kstereo predict: {out.iterations} iteration(s) ran (--tolerance {args.tolerance})", file=sys.stderr)
     disparity = out.disparity[0, 0].float().cpu().numpy()
 
     suffix = output.suffix.lower()

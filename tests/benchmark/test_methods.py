@@ -151,3 +151,53 @@ def test_forward_is_called_with_the_protocol_multiple(monkeypatch: pytest.Monkey
     monkeypatch.setattr(model, "forward", spy)
     ModelMethod(model, "raft", "random", iters=1).predict(_sample(), 0, 64)
     assert seen == [{"return_sequence": False, "iters": 1, "pad_to": 64}]
+
+
+def test_bf16_runs_under_autocast_and_returns_float32() -> None:
+    model, sample = _tiny("raft_stereo"), _sample()
+    fp32 = ModelMethod(model, "raft", "random", iters=2).predict(sample, 0, 32, return_sequence=True)
+    bf16 = ModelMethod(model, "raft", "random", iters=2, precision="bf16").predict(sample, 0, 32, return_sequence=True)
+    assert bf16.disparity.dtype == torch.float32 and all(d.dtype == torch.float32 for d in bf16.sequence)
+    # bfloat16 has an 8-bit mantissa: the result moves, but stays near the float32 one
+    difference = (bf16.disparity - fp32.disparity).abs().max()
+    assert 0 < difference < 0.05 * fp32.disparity.abs().max() + 0.5
+
+
+def test_tolerance_stops_early_and_records_the_iterations() -> None:
+    model, sample = _tiny("raft_stereo"), _sample()
+    method = ModelMethod(model, "raft", "random", iters=6, tolerance=1e9)  # any update is below it
+    pred = method.predict(sample, 0, 32)
+    assert method.iterations_run == [1]
+    with torch.inference_mode():
+        one = model(sample.left, sample.right, iters=1, pad_to=32)
+    assert torch.equal(pred.disparity, one.disparity)
+    info = method.describe()
+    assert info["tolerance"] == 1e9 and info["mean_iterations"] == 1.0 and info["precision"] == "fp32"
+    full = ModelMethod(model, "raft", "random", iters=3, tolerance=1e-30)  # never below it
+    full.predict(sample, 0, 32)
+    assert full.iterations_run == [3]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"precision": "fp16"}, "ModelMethod 'm': precision must be one of fp32, bf16; got 'fp16'"),
+        ({"tolerance": 0.0}, "ModelMethod 'm': tolerance must be positive, got 0.0"),
+        ({"tolerance": float("nan")}, "ModelMethod 'm': tolerance must be positive, got nan"),
+    ],
+)
+def test_bad_precision_or_tolerance_is_refused(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        ModelMethod(_tiny("raft_stereo"), "m", "random", **kwargs)  # type: ignore[arg-type]
+
+
+def test_tolerance_needs_an_iterative_model() -> None:
+    class Plain(nn.Module):
+        def forward(self, left: Tensor, right: Tensor, **kw: object) -> StereoOutput:
+            d = left[:, :1] * 0
+            return StereoOutput(d, [], 1, d)
+
+    with pytest.raises(
+        ValueError, match="a tolerance \\(adaptive iterations\\) needs an IterativeStereoModel, got Plain"
+    ):
+        ModelMethod(Plain(), "m", "random", tolerance=0.1)

@@ -177,3 +177,41 @@ def test_an_unavailable_device_is_one_line_and_exit_2(command, constant_checkpoi
     expected = "--device cuda:0: no CUDA device is available on this machine; use --device cpu (or auto)"
     assert err == f"kstereo {command}: error: {expected}\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["l.png", "r.png"]
+
+
+def test_tolerance_stops_the_iterations_and_says_how_many_ran(constant_checkpoint, tmp_path, capsys):
+    # every update adds 1.5 px at 1/4 resolution: below a tolerance of 2 px the first one stops the loop
+    left, right = _write_pair(tmp_path, 48, 64)
+    out = tmp_path / "d.npy"
+    argv = ["predict", left, right, "--checkpoint", str(constant_checkpoint), "-o", str(out), "--no-preview"]
+    assert main([*argv, "--tolerance", "2"]) == 0
+    assert np.allclose(np.load(out)[4:-4, 4:-4], 4 * 1.5, atol=1e-4)
+    assert "1 iteration(s) ran (--tolerance 2.0)" in capsys.readouterr().err
+    assert main([*argv, "--tolerance", "1", "--overwrite"]) == 0  # 1.5 px is not below 1: both iterations run
+    assert np.allclose(np.load(out)[4:-4, 4:-4], 12.0, atol=1e-4)
+    assert "2 iteration(s) ran" in capsys.readouterr().err
+
+
+def test_bf16_prediction_is_float32_and_close(constant_checkpoint, tmp_path):
+    left, right = _write_pair(tmp_path, 48, 64)
+    out = tmp_path / "d.npy"
+    argv = ["predict", left, right, "--checkpoint", str(constant_checkpoint), "-o", str(out), "--no-preview"]
+    assert main([*argv, "--precision", "bf16"]) == 0
+    d = np.load(out)
+    assert d.dtype == np.float32 and np.allclose(d[4:-4, 4:-4], 12.0, atol=0.1)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--tolerance", "0"], "--tolerance must be a positive number of pixels, got 0.0"),
+        (["--tolerance", "nan"], "--tolerance must be a positive number of pixels, got nan"),
+    ],
+)
+def test_bad_tolerance_is_one_line(constant_checkpoint, tmp_path, capsys, extra, message):
+    left, right = _write_pair(tmp_path, 32, 48)
+    out = tmp_path / "o.pfm"
+    _assert_fails(
+        ["predict", left, right, "--checkpoint", str(constant_checkpoint), "-o", str(out), *extra], capsys, message
+    )
+    assert not out.exists()
