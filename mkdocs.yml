@@ -20,6 +20,7 @@ nav:
   - Home: index.md
   # Diataxis: tutorials (learning), how-to guides (tasks), explanation (understanding), reference.
   - Tutorials:
+      - Getting started: tutorials/getting_started.md
       - Datasets: tutorials/datasets.md
       - Benchmarking: tutorials/benchmarking.md
       - Training: tutorials/training.md
@@ -37,7 +38,7 @@ nav:
       - Architecture of the library: architecture.md
       - Results:
           - Speed and memory: results/speed.md
-          # - Reproduction: reproduction.md    (add once docs/reproduction.md exists: --strict fails on a missing nav page)
+          - Reproduction of the paper's claims: reproduction.md
   - Reference:
       - Conventions: conventions.md
       - Glossary: glossary.md
@@ -47,6 +48,7 @@ nav:
           - Wavelet-RAFT: api/wavelet_raft.md
           - IGEV-Stereo, Wavelet-IGEV: api/igev_stereo.md
           - Checkpoints: api/checkpoint.md
+          - Inference precision: api/precision.md
           - Command line: api/cli.md
           - ONNX export: api/export.md
       - Components:

@@ -24,6 +24,10 @@ Run::
     python -m benchmark.reproduction measure --out runs/repro
     python -m benchmark.reproduction page runs/repro/results.json
 
+The two models can be measured apart (for instance each as soon as its training run ends):
+``measure --models raft_stereo_small --out runs/repro`` and then
+``measure --models wavelet_raft_small --out runs/repro --add`` (`merge_results`).
+
 The goals the page reports as reached or not come from the trained-models issue and the paper:
 Wavelet-RAFT-small has a lower EPE in the high-frequency region than RAFT-Stereo-small at equal
 iterations; Wavelet-RAFT-small at 8 iterations is no worse than RAFT-Stereo-small at 32; both
@@ -53,6 +57,7 @@ __all__ = [
     "evaluate",
     "goals",
     "iterations_to_reach",
+    "merge_results",
     "package_run",
     "render_page",
     "synthetic_test_set",
@@ -120,7 +125,6 @@ def evaluate(
     Returns:
         ``{"datasets": {name: {"summary": ..., "convergence": ...}}, "models": {...}, "machine": ...}``.
     """
-    from benchmark.convergence import plot_convergence
     from benchmark.methods import ModelMethod, make_method
     from benchmark.protocols import generic, get_protocol
     from benchmark.runner import run_benchmark
@@ -154,12 +158,65 @@ def evaluate(
             "summary": result.summary,
             "convergence": result.convergence,
         }
-        if out_dir is not None:
-            Path(out_dir).mkdir(parents=True, exist_ok=True)
-            named = {labels.get(n, n): c for n, c in result.convergence.items()}
-            plot_convergence(named, Path(out_dir) / f"convergence_{key}.png", title=f"{key}: EPE against iterations")
-    out["goals"] = goals(out)
+    if all(name in models for name, _ in MODELS):
+        out["goals"] = goals(out)
+    if out_dir is not None:
+        plot_results(out, out_dir)
     return out
+
+
+def merge_results(base: Mapping[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with the models measured in ``new`` added, or replacing their earlier figures.
+
+    Lets the two models be measured in separate processes (one as soon as its run ends, the other
+    later). SGBM's figures are taken from ``new`` (it is deterministic: both runs compute the same);
+    the goals are recomputed. Both must be of the same test set and iterations.
+
+    Raises:
+        ValueError: if the two differ in iterations, datasets, frames or frame size.
+
+    Examples:
+        >>> def one(name, epe):
+        ...     entry = {"name": name, "metrics": {"pooled": {"all": {"epe": epe}}}}
+        ...     data = {"frames": 1, "size": [4, 4], "seconds": 1.0, "summary": {"methods": [entry]},
+        ...             "convergence": {name: {}}}
+        ...     return {"iters": 2, "models": {name: {}}, "datasets": {"d": data}, "machine": {}}
+        >>> merged = merge_results(one("a", 1.0), one("b", 2.0))
+        >>> [m["name"] for m in merged["datasets"]["d"]["summary"]["methods"]], merged["datasets"]["d"]["seconds"]
+        (['a', 'b'], 2.0)
+    """
+    if base["iters"] != new["iters"]:
+        raise ValueError(f"cannot merge results of {base['iters']} and {new['iters']} iterations")
+    if set(base["datasets"]) != set(new["datasets"]):
+        raise ValueError(f"cannot merge results of datasets {sorted(base['datasets'])} and {sorted(new['datasets'])}")
+    out = json.loads(json.dumps(base, default=str))
+    out["models"].update(new["models"])
+    for key, data in new["datasets"].items():
+        target = out["datasets"][key]
+        if (target["frames"], list(target["size"])) != (data["frames"], list(data["size"])):
+            raise ValueError(
+                f"{key}: cannot merge {target['frames']} frame(s) of {target['size']} with "
+                f"{data['frames']} frame(s) of {data['size']}"
+            )
+        entries = {e["name"]: e for e in target["summary"]["methods"]}
+        entries.update({e["name"]: e for e in data["summary"]["methods"]})
+        target["summary"]["methods"] = list(entries.values())
+        target["convergence"].update(data["convergence"])
+        target["seconds"] = float(target["seconds"]) + float(data["seconds"])
+    if all(name in out["models"] for name, _ in MODELS):
+        out["goals"] = goals(out)
+    return out
+
+
+def plot_results(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> None:
+    """Write ``convergence_<dataset>.png`` (EPE against iterations, every model) into ``out_dir``."""
+    from benchmark.convergence import plot_convergence
+
+    labels = dict(MODELS)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    for key, data in results["datasets"].items():
+        named = {labels.get(n, n): c for n, c in data["convergence"].items()}
+        plot_convergence(named, Path(out_dir) / f"convergence_{key}.png", title=f"{key}: EPE against iterations")
 
 
 def _machine() -> dict[str, Any]:
@@ -407,6 +464,13 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
             f"iterations RAFT-Stereo-small needs to reach Wavelet-RAFT-small's ({_fmt(w_curve[-1])}): "
             f"**{r_reach if r_reach is not None else f'not within {iters}'}**.",
             "",
+            "Lowest EPE of each curve: "
+            + "; ".join(
+                f"{labels[n]} {_fmt(min(c))} at iteration {c.index(min(c)) + 1}"
+                for n, c in ((raft, r_curve), (wave, w_curve))
+            )
+            + f" (a curve that rises again before {iters} makes its {iters}-iteration EPE easy to reach).",
+            "",
             f"![EPE against iterations, {key}]({image_dir}/reproduction_convergence_{key}.png)",
         ]
     lines += ["", "## Goals", "", "| data | goal | figures | reached |", "|---|---|---|---|"]
@@ -475,7 +539,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     m.add_argument("--wavelet", default=None, help="wavelet_raft_small checkpoint (default: the shipped weights)")
     m.add_argument("--scenes", type=int, default=TEST_SCENES, help="synthetic test scenes (default %(default)s)")
     m.add_argument("--iters", type=int, default=ITERS, help="evaluation iterations (default %(default)s)")
+    m.add_argument(
+        "--models",
+        nargs="+",
+        choices=[name for name, _ in MODELS],
+        default=[name for name, _ in MODELS],
+        help="measure only these (default: both)",
+    )
     m.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
+    m.add_argument(
+        "--add",
+        action="store_true",
+        help="merge into an existing results.json (its other models kept; these replaced)",
+    )
     p = sub.add_parser("package", help="write a finished run's weights into kstereo/models/weights")
     p.add_argument("run", help="the training run folder")
     p.add_argument("--results", default=None, help="the measure results.json of the run's final checkpoint")
@@ -492,14 +568,28 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if args.command == "measure":
         target = Path(args.out) / "results.json"
-        if target.exists() and not args.overwrite:
-            print(f"{target} exists; pass --overwrite to replace it", file=sys.stderr)
+        if args.add and args.overwrite:
+            print("--add and --overwrite exclude each other", file=sys.stderr)
             return 2
-        ckpts = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet}
-        results = evaluate(ckpts, args.scenes, args.iters, args.out)
+        if args.add and not target.is_file():
+            print(f"--add: {target} does not exist; measure without --add first", file=sys.stderr)
+            return 2
+        if target.exists() and not (args.overwrite or args.add):
+            print(f"{target} exists; pass --overwrite to replace it or --add to merge into it", file=sys.stderr)
+            return 2
+        given = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet}
+        ckpts = {name: given[name] for name in args.models}
+        results = evaluate(ckpts, args.scenes, args.iters, None)
+        if args.add:
+            try:
+                results = merge_results(json.loads(target.read_text()), results)
+            except ValueError as error:
+                print(f"--add: {error}", file=sys.stderr)
+                return 2
+        plot_results(results, args.out)
         text = json.dumps(results, indent=1, default=str)
         atomic_write(target, lambda tmp: Path(tmp).write_text(text), make_parents=True)
-        for row in results["goals"]:
+        for row in results.get("goals", []):
             print(
                 f"{'reached' if row['reached'] else 'NOT reached'}: {row['dataset']}: {row['goal']} ({row['figures']})"
             )

@@ -155,4 +155,5 @@ register_model(
     "raft_stereo_small",
     RAFTStereoConfig(**SMALL_WIDTHS),  # type: ignore[arg-type]
     "RAFT-Stereo narrowed for CPU training (the baseline of wavelet_raft_small: same widths and schedule)",
+    weights="raft_stereo_small.safetensors",
 )(RAFTStereo)

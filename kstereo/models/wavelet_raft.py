@@ -257,4 +257,5 @@ register_model(
     "wavelet_raft_small",
     WaveletRAFTConfig(**SMALL_WIDTHS, hf_widths=(16, 32, 48), hf_branch_widths=(16, 24)),  # type: ignore[arg-type]
     "Wavelet-RAFT narrowed for CPU training: raft_stereo_small's widths plus E_l on LL, E_h and the HPU",
+    weights="wavelet_raft_small.safetensors",
 )(WaveletRAFT)

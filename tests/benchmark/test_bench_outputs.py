@@ -41,7 +41,9 @@ def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 
 
 def _bench(kitti_root: Path, *argv: str) -> int:
-    return main(["bench", "--dataset", "kitti2015", "--root", str(kitti_root), "--no-progress", *argv])
+    # SGBM unless the call names its methods (the default also runs every model with shipped weights)
+    methods = [] if {"--methods", "--checkpoint", "--predictions"} & set(argv) else ["--methods", "sgbm"]
+    return main(["bench", "--dataset", "kitti2015", "--root", str(kitti_root), "--no-progress", *methods, *argv])
 
 
 def _frames(n: int = 2, h: int = 24, w: int = 96) -> list[StereoSample]:

@@ -25,6 +25,9 @@ def test_default_run_prints_the_motorcycle_table(capsys: pytest.CaptureFixture[s
     row = next(line for line in out.splitlines() if line.startswith("| sgbm |"))
     # EPE 1.555, bad-1 12.02, bad-2 9.85, bad-3 8.94 (the performance notes' SGBM figures)
     assert row.startswith("| sgbm | classical | 1.555 | 12.02 | 9.85 | 8.94 |")
+    # and every model whose trained weights ship, labelled with its recipe and steps
+    for name in ("raft_stereo_small", "wavelet_raft_small"):
+        assert f"| {name} | trained, small, 1200 |" in out, out
 
 
 def test_models_predictions_and_reports(kitti_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -47,6 +50,16 @@ def test_models_predictions_and_reports(kitti_root: Path, tmp_path: Path, capsys
     assert main(["bench", "--dataset", "kitti2015", "--root", str(kitti_root), "--predictions", str(preds)]) == 0
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| preds |"))
     assert row.startswith("| preds | files ") and "| 0.00 | 0.00 | 0.00 | 0.00 | 0.000 |" in row
+
+
+def test_precision_and_tolerance_reach_the_models(kitti_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["bench", "--dataset", "kitti2015", "--root", str(kitti_root), "--methods", "sgbm", "raft_stereo"]
+    argv += ["--iters", "3", "--precision", "bf16", "--tolerance", "1e9", "--max-frames", "1", "--no-progress"]
+    assert main([*argv, "--out", str(out)]) == 0
+    sgbm, raft = json.loads((out / "summary.json").read_text())["methods"]
+    assert "precision" not in sgbm  # classical: not a learned model's option
+    assert raft["precision"] == "bf16" and raft["tolerance"] == 1e9 and raft["mean_iterations"] == 1.0
 
 
 def test_official_checkpoint_convergence(
@@ -81,11 +94,12 @@ def test_any_registered_dataset_with_the_generic_protocol(tmp_path: Path, capsys
     [
         (["--convergence"], "--png and --convergence write files: give --out DIR"),
         (["--iters", "0"], "--iters must be at least 1, got 0"),
+        (["--tolerance", "-1"], "--tolerance must be a positive number of pixels, got -1.0"),
         (["--methods", "sgm"], "unknown method 'sgm': expected 'sgbm', a model name"),
         (["--dataset", "kitti"], "unknown protocol 'kitti'; available protocols: kitti2015"),
         (["--dataset", "kitti2015"], "dataset 'kitti2015' needs root=<the dataset folder>"),
         (["--methods", "sgbm", "sgbm"], r"two methods share a name: \['sgbm', 'sgbm'\]"),
-        (["--convergence", "--out", "x"], "--convergence needs a learned model"),
+        (["--methods", "sgbm", "--convergence", "--out", "x"], "--convergence needs a learned model"),
         (["--predictions", "no/such/dir"], "predictions folder no/such/dir does not exist"),
     ],
 )

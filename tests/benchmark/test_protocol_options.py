@@ -80,7 +80,9 @@ class TestForDataset:
 
 
 def _bench(argv: list[str], out: Path) -> tuple[int, dict]:
-    code = main(["bench", "--no-progress", *argv, "--out", str(out)])
+    # SGBM unless the call names its methods (the default also runs every model with shipped weights)
+    methods = [] if {"--methods", "--checkpoint", "--predictions"} & set(argv) else ["--methods", "sgbm"]
+    code = main(["bench", "--no-progress", *methods, *argv, "--out", str(out)])
     return code, json.loads((out / "summary.json").read_text()) if code == 0 else {}
 
 

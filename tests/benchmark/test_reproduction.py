@@ -1,11 +1,12 @@
 """benchmark.reproduction: packaging a finished run as shipped weights, and the Reproduction page's arithmetic."""
 
 import json
+import re
 import shutil
 
 import pytest
 
-from benchmark.reproduction import iterations_to_reach, main, package_run
+from benchmark.reproduction import iterations_to_reach, main, merge_results, package_run
 from kstereo.checkpoint import read_checkpoint_header
 from kstereo.cli import main as kstereo_main
 from kstereo.models import load_model
@@ -64,3 +65,54 @@ def test_iterations_to_reach():
     assert iterations_to_reach([5.0, 3.0, 2.0, 2.0], 2.0) == 3
     assert iterations_to_reach([5.0, 3.0], 2.9) is None
     assert iterations_to_reach([1.0], 1.0) == 1
+
+
+def _results(name, epe, iters=2, frames=1):
+    entry = {"name": name, "metrics": {"pooled": {"all": {"epe": epe, "bad2": 10 * epe}}}}
+    sgbm = {"name": "sgbm", "metrics": {"pooled": {"all": {"epe": 1.5, "bad2": 10.0}}}}
+    data = {
+        "frames": frames,
+        "size": [4, 4],
+        "seconds": 1.5,
+        "summary": {"methods": [sgbm, entry]},
+        "convergence": {name: {"pooled": {"epe": [epe] * iters, "epe_high": [2 * epe] * iters}}},
+    }
+    return {"iters": iters, "models": {name: {"label": name}}, "datasets": {"motorcycle": data}, "machine": {}}
+
+
+def test_merge_results_adds_and_replaces_models():
+    merged = merge_results(_results("raft_stereo_small", 2.0), _results("wavelet_raft_small", 1.0))
+    data = merged["datasets"]["motorcycle"]
+    assert [e["name"] for e in data["summary"]["methods"]] == ["sgbm", "raft_stereo_small", "wavelet_raft_small"]
+    assert set(data["convergence"]) == {"raft_stereo_small", "wavelet_raft_small"} and data["seconds"] == 3.0
+    # both models present: the goals are computed (wavelet 1.0 px vs raft 2.0 px; SGBM 1.5 px, bad-2 10 %)
+    reached = {(g["goal"], g["reached"]) for g in merged["goals"]}
+    assert ("Wavelet-RAFT-small better than SGBM on Motorcycle (bad-2 and EPE)", False) in reached
+    assert ("Wavelet-RAFT-small at 8 iterations no worse than RAFT-Stereo-small at 32 (EPE)", True) in reached
+    assert "goals" not in _results("raft_stereo_small", 2.0)
+    again = merge_results(merged, _results("raft_stereo_small", 0.5))
+    (raft,) = [e for e in again["datasets"]["motorcycle"]["summary"]["methods"] if e["name"] == "raft_stereo_small"]
+    assert raft["metrics"]["pooled"]["all"]["epe"] == 0.5
+    assert (
+        merged["datasets"]["motorcycle"]["summary"]["methods"][1]["metrics"]["pooled"]["all"]["epe"] == 2.0
+    )  # not mutated
+
+
+@pytest.mark.parametrize(
+    ("other", "message"),
+    [
+        ({"iters": 3}, "cannot merge results of 2 and 3 iterations"),
+        ({"frames": 2}, "motorcycle: cannot merge 1 frame(s) of [4, 4] with 2 frame(s) of [4, 4]"),
+    ],
+)
+def test_merge_results_refuses_different_measurements(other, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        merge_results(_results("raft_stereo_small", 2.0), _results("wavelet_raft_small", 1.0, **other))
+
+
+def test_measure_add_needs_an_existing_results_file(tmp_path, capsys):
+    assert main(["measure", "--out", str(tmp_path), "--add", "--models", "wavelet_raft_small"]) == 2
+    assert "does not exist; measure without --add first" in capsys.readouterr().err
+    (tmp_path / "results.json").write_text("{}")
+    assert main(["measure", "--out", str(tmp_path)]) == 2
+    assert "pass --overwrite to replace it or --add to merge into it" in capsys.readouterr().err

@@ -135,7 +135,7 @@ def test_cli_kitti_sgbm_on_the_test_split(tmp_path: Path, capsys: pytest.Capture
     root = write_fake_layout("kitti2015", tmp_path / "k", num_frames=2, height=24, width=96).root
     out = tmp_path / "sub"
     argv = ["bench", "--no-progress", "--dataset", "kitti2015", "--root", str(root), "--split", "test"]
-    assert main([*argv, "--submit", str(out)]) == 0
+    assert main([*argv, "--methods", "sgbm", "--submit", str(out)]) == 0
     assert _files(out) == ["disp_0/000000_10.png", "disp_0/000001_10.png"]
     disp, valid = read_kitti_disparity(out / "disp_0" / "000000_10.png")
     assert disp.shape == (24, 96) and valid.all()

@@ -7,7 +7,8 @@ A block that needs data that is not here is marked, right before its fence, with
 ``<!-- no-run: the reason -->``; such marks are listed in `NO_RUN_ALLOWED`, so that a new one is
 a deliberate choice. ``--8<-- "path"`` lines (pymdownx.snippets) are replaced by the file they include.
 
-``docs/tutorials/training.md`` is not run here yet (it is being rewritten elsewhere).
+``docs/tutorials/training.md`` is not run here yet (it is being rewritten elsewhere). The pages of
+`SLOW_PAGES` train a model for minutes: their test is marked ``slow`` (``pytest -m slow``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ TUTORIALS = sorted(str(p.relative_to(REPO)) for p in (REPO / "docs" / "tutorials
 PAGES = ["README.md", *(page for page in TUTORIALS if not page.endswith("training.md"))]
 #: (page, reason) of every block that may be skipped; keep it short and honest
 NO_RUN_ALLOWED: set[tuple[str, str]] = set()
+#: pages whose blocks take minutes (they train a model): run with ``-m slow``, not in CI's default run
+SLOW_PAGES = {"docs/tutorials/compose.md"}  # 100 training steps of the composed model, then a benchmark
 
 _FENCE = re.compile(r"^```python[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 _NO_RUN = re.compile(r"<!--\s*no-run:\s*(.*?)\s*-->\s*\Z", re.S)
@@ -110,7 +113,9 @@ def _run_page(page: str, tmp: Path) -> list[Block]:
     return blocks
 
 
-@pytest.mark.parametrize("page", PAGES)
+@pytest.mark.parametrize(
+    "page", [pytest.param(page, marks=pytest.mark.slow) if page in SLOW_PAGES else page for page in PAGES]
+)
 def test_code_blocks_run_as_written(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     blocks = _run_page(page, tmp_path)

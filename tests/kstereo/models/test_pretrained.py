@@ -1,0 +1,44 @@
+"""The shipped trained weights: labelled with their provenance, and predicting a held-out synthetic scene."""
+
+import pytest
+import torch
+
+import kstereo
+from benchmark.reproduction import synthetic_test_set
+from kstereo.checkpoint import read_checkpoint_header
+from kstereo.models import list_pretrained, weights_path
+
+SHIPPED = ["raft_stereo_small", "wavelet_raft_small"]
+#: EPE bound (px) on the first held-out test scene at 8 iterations: the shipped weights' measured EPE
+#: (raft_stereo_small 2.236, wavelet_raft_small 2.514) plus about 10 %.
+EPE_BOUND = {"raft_stereo_small": 2.45, "wavelet_raft_small": 2.75}
+
+
+def test_both_small_models_ship_weights():
+    assert [n for n in SHIPPED if n in list_pretrained()] == SHIPPED
+    total = sum(weights_path(n).stat().st_size for n in SHIPPED)
+    assert total <= 30 * 2**20  # the package's budget for weights
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_header_records_the_provenance(name):
+    extra = read_checkpoint_header(weights_path(name))["extra"]
+    assert extra["recipe"] == "small" and extra["step"] == extra["steps"] == 1200
+    assert extra["seed"] == 0 and len(extra["commit"]) == 40 and extra["data"].startswith("synthetic: ")
+    assert set(extra["evaluation"]) == {"synthetic", "motorcycle"}
+    model = kstereo.create_model(name, pretrained=True)
+    assert model.weights_info == "trained, small, 1200" and not model.training
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_pretrained_predicts_a_held_out_synthetic_scene(name):
+    """A test-split scene (a seed stream training never draws from), drawn like the training scenes."""
+    scene = synthetic_test_set(1)[0]
+    model = kstereo.create_model(name, pretrained=True)
+    random = kstereo.create_model(name).eval()
+    with torch.inference_mode():
+        epe = (model(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
+        noise = (random(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
+    learned, untrained = epe[scene.valid].mean().item(), noise[scene.valid].mean().item()
+    assert learned < EPE_BOUND[name], learned
+    assert learned < 0.5 * untrained, (learned, untrained)  # learned, not a lucky constant
