@@ -14,7 +14,7 @@ data-range SGBM, as ``kstereo bench`` runs it) the predicted disparity and the K
 from __future__ import annotations
 
 import argparse
-import io
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -22,7 +22,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import torch
-from PIL import Image
 
 import kstereo
 from benchmark.methods import make_method
@@ -35,18 +34,8 @@ from kstereo.visualize import colorize_disparity
 
 OUT = Path(__file__).resolve().parents[1] / "img" / "getting_started"
 
-
-def _save(fig: plt.Figure, path: Path) -> None:
-    """Save as a 256-colour PNG (keeps the figure well under 300 kB)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=72, bbox_inches="tight")
-    plt.close(fig)
-    buf.seek(0)
-    small = io.BytesIO()
-    Image.open(buf).convert("RGB").quantize(256).save(small, format="PNG", optimize=True)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(small.getvalue())
-    print(f"wrote {path} ({len(small.getvalue()) // 1024} kB)")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from make_benchmark_figures import _save  # noqa: E402  (the 256-colour PNG writer of the figure scripts)
 
 
 def main() -> None:
