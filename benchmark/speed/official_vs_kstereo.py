@@ -10,7 +10,10 @@ What it does, in one process:
    ``--threads`` intra-op threads and one inter-op thread;
 3. checks that our RAFT-Stereo and the official agree on the timed input (max / mean absolute difference
    of the full-resolution disparity against the parity tolerance, 1e-3 / 1e-4 px);
-4. prints medians, bests, ratios and the peak resident memory of each model's forward.
+4. prints medians, bests, ratios and the peak resident memory of each model's forward;
+5. with ``--roofline``, profiles one more forward of each fp32 model per stage (encoders, correlation,
+   update, upsampling, other: seconds, GFLOP and GFLOP/s against the machine's measured 3x3-convolution
+   peak; `benchmark.speed.roofline`), so that the distance to the roofline is visible stage by stage.
 
 Peak memory is measured separately, after the timings: each model runs one forward in a fresh process of
 its own (the same script with ``--memory-child``), which reports its peak resident set (``VmHWM``, or
@@ -146,27 +149,37 @@ def _wavelet_name(iters: int) -> str:
     return f"kstereo Wavelet-RAFT ({iters} it)"
 
 
-def build_runners(args: argparse.Namespace, left: Any, right: Any) -> tuple[dict[str, Callable[[], Any]], bool]:
-    """The models to time, each as a zero-argument call returning the full-resolution disparity."""
+def build_runners(
+    args: argparse.Namespace, left: Any, right: Any, stages: dict[str, Any] | None = None
+) -> tuple[dict[str, Callable[[], Any]], bool]:
+    """The models to time, each as a zero-argument call returning the full-resolution disparity.
+
+    ``stages``, when given, receives each fp32 model's stage map for `benchmark.speed.roofline`.
+    """
     import torch
 
     import kstereo
+    from benchmark.speed.roofline import kstereo_stages, official_stages
 
     runners: dict[str, Callable[[], Any]] = {}
+    stages = {} if stages is None else stages
     official = None
     if args.official_repo:
         official = build_official(Path(args.official_repo), args.seed)
         sd = {"module." + k: v for k, v in official.state_dict().items()}
         ours = kstereo.load_model(sd).eval()
         runners[OFFICIAL] = lambda: -official(255 * left, 255 * right, iters=args.iters, test_mode=True)[1][:, :1]
+        stages[OFFICIAL] = official_stages(official)
     else:
         torch.manual_seed(args.seed)
         ours = kstereo.create_model("raft_stereo").eval()
     runners[OURS] = lambda: ours(left, right, iters=args.iters).disparity
+    stages[OURS] = kstereo_stages(ours)
     if args.wavelet_iters > 0:
         torch.manual_seed(args.seed)
         wavelet = kstereo.create_model("wavelet_raft").eval()
         runners[_wavelet_name(args.wavelet_iters)] = lambda: wavelet(left, right, iters=args.wavelet_iters).disparity
+        stages[_wavelet_name(args.wavelet_iters)] = kstereo_stages(wavelet)
     if args.bf16:
         runners[BF16] = lambda: _bf16(ours, left, right, args.iters)
     return runners, official is not None
@@ -210,7 +223,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     _one_interop_thread(torch)
     left, right = load_images(args.height, args.width)
-    runners, with_official = build_runners(args, left, right)
+    stages: dict[str, Any] = {}
+    runners, with_official = build_runners(args, left, right, stages)
 
     times: dict[str, list[float]] = {k: [] for k in runners}
     outputs: dict[str, Any] = {}
@@ -226,6 +240,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 times[name].append(dt)
                 outputs[name] = out
                 print(f"run {r + 1}/{args.runs} {name}: {dt:.2f} s", flush=True)
+    roofline: dict[str, Any] = {}
+    if args.roofline:
+        from benchmark.speed.roofline import conv_peak, profile_forward
+
+        with torch.inference_mode():
+            roofline["peak"] = conv_peak()
+            roofline["models"] = {name: profile_forward(runners[name], stage_map) for name, stage_map in stages.items()}
     load1 = os.getloadavg()[0]
     memory = _memory(args, list(runners)) if args.memory else {}
 
@@ -258,6 +279,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "mean_abs_px": diff.mean().item(),
             "within_tolerance": bool(diff.max() < TOLERANCE_MAX and diff.mean() < TOLERANCE_MEAN),
         }
+    if roofline:
+        result["roofline"] = roofline
     if args.bf16:
         diff = (outputs[BF16] - outputs[OURS]).abs()
         result["bf16_vs_fp32"] = {"max_abs_px": diff.max().item(), "mean_abs_px": diff.mean().item()}
@@ -301,6 +324,14 @@ def _print(result: dict[str, Any]) -> None:
             f"parity kstereo vs official: max {p['max_abs_px']:.2e} px, mean {p['mean_abs_px']:.2e} px "
             f"({'within' if p['within_tolerance'] else 'OUTSIDE'} {TOLERANCE_MAX:g} / {TOLERANCE_MEAN:g})"
         )
+    if "roofline" in result:
+        from benchmark.speed.roofline import render
+
+        peak = result["roofline"]["peak"]
+        shapes = ", ".join(f"{k} {v:.0f}" for k, v in peak["shapes"].items())
+        print(f"\nper stage (one forward each, after the timings); 3x3 conv peak {peak['gflops']:.0f} GFLOP/s")
+        print(f"(the peak's shapes, C_in x C_out x H x W: {shapes})")
+        print(render(result["roofline"]["models"], peak["gflops"]))
     if "bf16_vs_fp32" in result:
         b = result["bf16_vs_fp32"]
         print(f"bf16 vs fp32 (ours): max {b['max_abs_px']:.3f} px, mean {b['mean_abs_px']:.4f} px")
@@ -345,6 +376,9 @@ def main(argv: list[str] | None = None) -> int:
         "--malloc-tuned", action="store_true", help="restart with glibc's mmap off and no trimming (both models)"
     )
     parser.add_argument("--no-memory", dest="memory", action="store_false", help="skip the peak-memory processes")
+    parser.add_argument(
+        "--roofline", action="store_true", help="also profile each fp32 model per stage (GFLOP/s vs the conv peak)"
+    )
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

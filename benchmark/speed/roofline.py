@@ -1,0 +1,289 @@
+"""Where a forward's time goes, against what the CPU can do: per-stage GFLOP/s and the 3x3-convolution peak.
+
+A model's forward is split into stages — encoders (feature and context encoders with the context
+projection), correlation (building the volume and every lookup), update (the update block's
+iterations) and upsampling (convex upsampling of the returned disparity); whatever runs outside
+them (padding, normalisation, the disparity loop's glue) is ``other``. Each stage is a set of
+callables (module ``forward`` s, methods, class ``__call__`` s) that `StageProfiler` wraps for the
+duration of one forward, timing each call *exclusively* (a stage entered from inside another pauses
+the outer one) and, in a separate forward under `torch.utils.flop_counter.FlopCounterMode`,
+counting its floating-point operations (2 per multiply-add; convolutions and matrix products, which
+are nearly all of them; the lookups' interpolation counts as zero).
+
+The roofline is the machine's measured 3x3-convolution throughput (`conv_peak`: ``F.conv2d`` on
+``channels_last`` float32 at the shapes the models run, best of a few runs), so that each stage's
+GFLOP/s reads as a fraction of what direct convolutions reach on this CPU.
+
+Used by ``python -m benchmark.speed.official_vs_kstereo --roofline`` (kstereo's and the official
+RAFT-Stereo's stages side by side); on its own::
+
+    python -m benchmark.speed.roofline --height 384 --width 1248 --iters 32 --threads 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["STAGES", "StageProfiler", "conv_peak", "kstereo_stages", "official_stages", "profile_forward", "render"]
+
+#: Stage names in table order (``other`` is the rest of the forward).
+STAGES: tuple[str, ...] = ("encoders", "correlation", "update", "upsampling", "other")
+
+#: 3x3 convolution shapes of RAFT-Stereo at 384x1248, as ``(C_in, C_out, H, W)``: the finest GRU's gate
+#: convolution (``[h, motion, up(h1)]`` -> 128 at 1/4), a 1/8 gate and an encoder layer at 1/4.
+PEAK_SHAPES: tuple[tuple[int, int, int, int], ...] = ((384, 128, 96, 312), (256, 128, 48, 156), (96, 96, 96, 312))
+
+Target = tuple[Any, str]  # (object or class, attribute name)
+
+
+class StageProfiler:
+    """Exclusive wall time and FLOPs per stage of one forward, by wrapping the stages' callables.
+
+    Args:
+        stages: ``{stage: [(owner, attribute), ...]}``; ``owner`` is an instance (e.g. a submodule,
+            wrapped through its ``forward``) or a class (its method is wrapped for every instance).
+
+    Examples:
+        >>> conv = nn.Conv2d(3, 4, 3, padding=1)
+        >>> prof = StageProfiler({"encoders": [(conv, "forward")]})
+        >>> with prof.active(count_flops=True):
+        ...     _ = conv(torch.rand(1, 3, 8, 8))
+        >>> prof.flops["encoders"] == 2 * 3 * 9 * 4 * 64, prof.calls["encoders"]
+        (True, 1)
+    """
+
+    def __init__(self, stages: Mapping[str, Sequence[Target]]) -> None:
+        self.stages = {k: list(v) for k, v in stages.items()}
+        self.seconds: dict[str, float] = {}
+        self.flops: dict[str, int] = {}
+        self.calls: dict[str, int] = {}
+
+    def _reset(self) -> None:
+        self.seconds = dict.fromkeys(self.stages, 0.0)
+        self.flops = dict.fromkeys(self.stages, 0)
+        self.calls = dict.fromkeys(self.stages, 0)
+
+    @contextmanager
+    def active(self, count_flops: bool = False) -> Iterator[StageProfiler]:
+        """Wrap the stages' callables for the ``with`` block (restored after it, also on error)."""
+        from torch.utils.flop_counter import FlopCounterMode
+
+        self._reset()
+        counter = FlopCounterMode(display=False) if count_flops else None
+        stack: list[list[Any]] = []  # [stage, start time, start flops] of the open calls
+
+        def now_flops() -> int:
+            return int(counter.get_total_flops()) if counter is not None else 0
+
+        def wrap(stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+            def wrapped(*args: Any, **kwargs: Any) -> Any:
+                t, f = time.perf_counter(), now_flops()
+                if stack:  # pause the enclosing stage
+                    outer = stack[-1]
+                    self.seconds[outer[0]] += t - outer[1]
+                    self.flops[outer[0]] += f - outer[2]
+                stack.append([stage, t, f])
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    t, f = time.perf_counter(), now_flops()
+                    _, t0, f0 = stack.pop()
+                    self.seconds[stage] += t - t0
+                    self.flops[stage] += f - f0
+                    self.calls[stage] += 1
+                    if stack:
+                        stack[-1][1], stack[-1][2] = t, f
+
+            return wrapped
+
+        saved: list[tuple[Any, str, Any, bool]] = []
+        try:
+            for stage, targets in self.stages.items():
+                for owner, name in targets:
+                    own = name in vars(owner)
+                    original = getattr(owner, name)
+                    saved.append((owner, name, vars(owner).get(name), own))
+                    setattr(owner, name, wrap(stage, original))
+            if counter is not None:
+                with counter:
+                    yield self
+            else:
+                yield self
+        finally:
+            for owner, name, value, own in reversed(saved):
+                if own:
+                    setattr(owner, name, value)
+                else:
+                    delattr(owner, name)
+
+
+def profile_forward(
+    run: Callable[[], Any], stages: Mapping[str, Sequence[Target]], repeats: int = 1
+) -> dict[str, dict[str, float]]:
+    """Per-stage seconds (median of ``repeats`` timed forwards), GFLOP and GFLOP/s of ``run()``.
+
+    One extra forward counts the FLOPs (the counter slows it; its time is not used). Returns
+    ``{stage: {"seconds", "gflop", "gflops"}}`` for every stage, ``other`` and ``total``.
+    """
+    prof = StageProfiler(stages)
+    with prof.active(count_flops=True):
+        run()
+        counted = dict(prof.flops)
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as total_counter:
+        run()
+    total_flops = int(total_counter.get_total_flops())
+    per_run: list[dict[str, float]] = []
+    for _ in range(repeats):
+        with prof.active():
+            t0 = time.perf_counter()
+            run()
+            total = time.perf_counter() - t0
+        per_run.append({**prof.seconds, "total": total})
+    seconds = {k: statistics.median(r[k] for r in per_run) for k in per_run[0]}
+    seconds["other"] = max(0.0, seconds["total"] - sum(seconds[k] for k in prof.stages))
+    flops = {**counted, "total": total_flops}
+    flops["other"] = max(0, total_flops - sum(counted.values()))
+    out: dict[str, dict[str, float]] = {}
+    for stage in [*prof.stages, "other", "total"]:
+        s, f = seconds[stage], flops[stage]
+        out[stage] = {"seconds": s, "gflop": f / 1e9, "gflops": f / 1e9 / s if s > 0 else 0.0}
+    return out
+
+
+def conv_peak(shapes: Sequence[tuple[int, int, int, int]] = PEAK_SHAPES, runs: int = 3) -> dict[str, Any]:
+    """The best GFLOP/s of ``F.conv2d`` 3x3 (float32, ``channels_last``, batch 1) over ``shapes``.
+
+    Returns ``{"gflops": best, "shapes": {"CinxCoutxHxW": GFLOP/s}}``.
+    """
+    results: dict[str, float] = {}
+    with torch.inference_mode():
+        for c_in, c_out, h, w in shapes:
+            x = torch.rand(1, c_in, h, w).contiguous(memory_format=torch.channels_last)
+            weight = torch.rand(c_out, c_in, 3, 3).contiguous(memory_format=torch.channels_last)
+            F.conv2d(x, weight, padding=1)  # warm-up (oneDNN primitive creation)
+            best = min(_time(lambda x=x, weight=weight: F.conv2d(x, weight, padding=1)) for _ in range(runs))
+            results[f"{c_in}x{c_out}x{h}x{w}"] = 2 * c_in * c_out * 9 * h * w / 1e9 / best
+    return {"gflops": max(results.values()), "shapes": results}
+
+
+def _time(fn: Callable[[], Any]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def kstereo_stages(model: nn.Module) -> dict[str, list[Target]]:
+    """The stages of a kstereo iterative model (RAFT-Stereo, Wavelet-RAFT, a composed one)."""
+    from kstereo import correlation
+
+    encoders = [
+        (m, "forward")
+        for name in ("feature_encoder", "context_encoder", "low_encoder", "high_encoder", "context_proj")
+        if (m := getattr(model, name, None)) is not None
+    ]
+    if hasattr(model, "context_proj") and isinstance(model.context_proj, nn.ModuleList):
+        encoders = [t for t in encoders if t[0] is not model.context_proj]
+        encoders += [(conv, "forward") for conv in model.context_proj]
+    lookups = [
+        (cls, "__call__")
+        for cls in vars(correlation).values()
+        if isinstance(cls, type) and issubclass(cls, correlation.CorrelationLookup) and "__call__" in vars(cls)
+    ]
+    block = model.update_block  # the base class runs block.iterate() and block.disparity_head, not forward()
+    update: list[Target] = [(block, "iterate")] if hasattr(block, "iterate") else [(block, "forward")]
+    if isinstance(getattr(block, "disparity_head", None), nn.Module):
+        update.append((block.disparity_head, "forward"))
+    return {
+        "encoders": encoders,
+        "correlation": [(model.correlation, "forward"), *lookups],
+        "update": update,
+        "upsampling": [(model, "upsample")],
+    }
+
+
+def official_stages(model: nn.Module) -> dict[str, list[Target]]:
+    """The stages of the official RAFT-Stereo (``core.raft_stereo.RAFTStereo``; its ``core`` importable)."""
+    import core.corr  # type: ignore[import-not-found]
+
+    return {
+        "encoders": [
+            (model.cnet, "forward"),
+            (model.fnet, "forward"),
+            *[(c, "forward") for c in model.context_zqr_convs],
+        ],
+        "correlation": [(core.corr.CorrBlock1D, "__init__"), (core.corr.CorrBlock1D, "__call__")],
+        "update": [(model.update_block, "forward")],
+        "upsampling": [(model, "upsample_flow")],
+    }
+
+
+def render(profiles: Mapping[str, Mapping[str, Mapping[str, float]]], peak: float) -> str:
+    """A Markdown table: per model and stage, seconds, share, GFLOP, GFLOP/s and the fraction of ``peak``.
+
+    Examples:
+        >>> p = {"m": {s: {"seconds": 1.0, "gflop": 100.0, "gflops": 100.0} for s in STAGES}}
+        >>> p["m"]["total"] = {"seconds": 5.0, "gflop": 500.0, "gflops": 100.0}
+        >>> print(render(p, 200.0).splitlines()[2])
+        | m | encoders | 1.00 | 20 % | 100.0 | 100 | 0.50 |
+    """
+    lines = [
+        "| model | stage | seconds | share of forward | GFLOP | GFLOP/s | of the conv peak |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for model, stages in profiles.items():
+        total = stages["total"]["seconds"]
+        for stage in (*STAGES, "total"):
+            s = stages[stage]
+            lines.append(
+                f"| {model} | {stage} | {s['seconds']:.2f} | {100 * s['seconds'] / total:.0f} % | {s['gflop']:.1f} "
+                f"| {s['gflops']:.0f} | {s['gflops'] / peak:.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmark.speed.roofline", description=(__doc__ or "").split("\n")[0]
+    )
+    parser.add_argument("--models", nargs="+", default=["raft_stereo"], help="registered kstereo models")
+    parser.add_argument("--height", type=int, default=384)
+    parser.add_argument("--width", type=int, default=1248)
+    parser.add_argument("--iters", type=int, default=32)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=1, help="timed forwards per model (median)")
+    args = parser.parse_args(argv)
+    import kstereo
+
+    torch.set_num_threads(args.threads)
+    left, right = torch.rand(1, 3, args.height, args.width), torch.rand(1, 3, args.height, args.width)
+    peak = conv_peak()
+    print(
+        f"3x3 conv peak: {peak['gflops']:.0f} GFLOP/s ({args.threads} threads; "
+        + ", ".join(f"{k}: {v:.0f}" for k, v in peak["shapes"].items())
+        + ")"
+    )
+    profiles = {}
+    with torch.inference_mode():
+        for name in args.models:
+            model = kstereo.create_model(name).eval()
+            model(left, right, iters=1)  # warm-up
+            profiles[name] = profile_forward(
+                lambda m=model: m(left, right, iters=args.iters), kstereo_stages(model), args.repeats
+            )
+    print(render(profiles, peak["gflops"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

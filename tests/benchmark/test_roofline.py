@@ -1,0 +1,67 @@
+"""benchmark.speed.roofline: exclusive per-stage time and FLOPs, restored wrappers, the stage maps."""
+
+import pytest
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+import kstereo
+from benchmark.speed import roofline
+from benchmark.speed.roofline import StageProfiler, kstereo_stages, profile_forward
+
+
+class _Nested(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.outer = nn.Conv2d(2, 3, 3, padding=1)
+        self.inner = nn.Conv2d(3, 4, 1)
+
+    def forward(self, x):
+        return self.inner(self.outer(x))
+
+
+def test_flops_are_exclusive_and_hand_computed():
+    m = _Nested()
+    original = m.outer.forward
+
+    def outer_calls_inner(x):  # the inner stage runs inside the outer one
+        return m.inner(original(x))
+
+    m.outer.forward = outer_calls_inner
+    prof = StageProfiler({"a": [(m.outer, "forward")], "b": [(m.inner, "forward")]})
+    with torch.no_grad(), prof.active(count_flops=True):
+        m.outer(torch.rand(1, 2, 5, 6))
+    assert prof.flops == {"a": 2 * 2 * 9 * 3 * 30, "b": 2 * 3 * 4 * 30}
+    assert prof.calls == {"a": 1, "b": 1}
+    assert prof.seconds["a"] >= 0 and prof.seconds["b"] >= 0
+
+
+def test_wrappers_are_removed_also_after_an_error():
+    m = _Nested()
+    prof = StageProfiler({"a": [(m.outer, "forward")], "lookups": [(_Nested, "forward")]})
+    with pytest.raises(RuntimeError), prof.active():
+        m(torch.rand(1, 5, 4, 4))  # wrong channel count
+    assert "forward" not in vars(m.outer) and _Nested.forward.__name__ == "forward"
+
+
+def test_profile_of_a_kstereo_model_adds_up_to_the_whole_forward():
+    model = kstereo.create_model("raft_stereo", hidden_dims=(16, 16, 16), context_dims=(16, 16, 16)).eval()
+    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        model(left, right, iters=2)
+        total = counter.get_total_flops() / 1e9
+    with torch.inference_mode():
+        prof = profile_forward(lambda: model(left, right, iters=2), kstereo_stages(model))
+    assert set(prof) == {*roofline.STAGES, "total"}
+    assert prof["total"]["gflop"] == pytest.approx(total)
+    assert sum(prof[s]["gflop"] for s in roofline.STAGES) == pytest.approx(total)
+    assert prof["encoders"]["gflop"] > 0 and prof["update"]["gflop"] > 0
+    assert prof["other"]["gflop"] < 0.01 * total  # every convolution belongs to a named stage
+    assert sum(prof[s]["seconds"] for s in roofline.STAGES) == pytest.approx(prof["total"]["seconds"], rel=1e-6)
+
+
+def test_render_table():
+    p = {s: {"seconds": 1.0, "gflop": 2.0, "gflops": 2.0} for s in (*roofline.STAGES, "total")}
+    text = roofline.render({"m": p}, peak=4.0)
+    assert text.splitlines()[0].startswith("| model | stage | seconds")
+    assert "| m | update | 1.00 | 100 % | 2.0 | 2 | 0.50 |" in text
