@@ -31,7 +31,7 @@ import math
 import os
 import shutil
 import uuid
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,7 @@ __all__ = [
     "markdown_table",
     "metric_label",
     "protocol_lines",
+    "results_to_extend",
     "strict_json",
     "write_reports",
 ]
@@ -77,6 +78,58 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """`atomic_write_bytes` of UTF-8 text (`kstereo.io.atomic_write_text`, creating the folder)."""
     _atomic_write_text(path, text, make_parents=True)
+
+
+def results_to_extend(
+    target: str | os.PathLike[str],
+    add: bool,
+    settings: Mapping[str, Any],
+    settings_of: Callable[[Mapping[str, Any]], Mapping[str, Any]],
+    overwrite: bool | None = None,
+) -> dict[str, Any] | None:
+    """Check a measurement's results file before measuring: the results ``--add`` extends, or ``None``.
+
+    The ``--add`` / ``--overwrite`` rules of the measuring scripts (`benchmark.reproduction`,
+    `benchmark.speed.trained_modes`), checked *before* minutes of measuring: ``--add`` needs ``target``
+    and its measurement ``settings`` (read from it by ``settings_of``) equal to this run's; without
+    ``--add``, an existing ``target`` is refused unless ``overwrite`` (``None``: the script has no
+    ``--overwrite``).
+
+    Raises:
+        ValueError: the one-line reason, naming the flag to use.
+
+    Examples:
+        >>> import tempfile, json
+        >>> t = Path(tempfile.mkdtemp()) / "results.json"
+        >>> _ = t.write_text(json.dumps({"iters": 32}))
+        >>> results_to_extend(t, True, {"iters": 32}, lambda r: {"iters": r["iters"]})
+        {'iters': 32}
+        >>> results_to_extend(t, True, {"iters": 8}, lambda r: {"iters": r["iters"]})
+        Traceback (most recent call last):
+        ...
+        ValueError: --add: ... holds a measurement with iters 32; this one would have iters 8
+    """
+    target = Path(target)
+    if add and overwrite:
+        raise ValueError("--add and --overwrite exclude each other")
+    if add and not target.is_file():
+        raise ValueError(f"--add: {target} does not exist; measure without --add first")
+    if not add:
+        if target.exists() and not overwrite:
+            replace = "--overwrite to replace it or " if overwrite is not None else ""
+            raise ValueError(f"{target} exists; pass {replace}--add to merge into it")
+        return None
+    base = json.loads(target.read_text())
+    theirs = settings_of(base)
+    differ = [k for k, v in settings.items() if theirs.get(k) != v]
+    if differ:
+        raise ValueError(
+            f"--add: {target} holds a measurement with "
+            + ", ".join(f"{k} {theirs.get(k)}" for k in differ)
+            + "; this one would have "
+            + ", ".join(f"{k} {settings[k]}" for k in differ)
+        )
+    return dict(base)
 
 
 def strict_json(value: Any) -> Any:

@@ -165,6 +165,11 @@ def evaluate(
     return out
 
 
+def _settings(results: Mapping[str, Any]) -> dict[str, Any]:
+    """The measurement settings of a results file that ``measure --add`` must match."""
+    return {"iters": results.get("iters"), "scenes": results.get("datasets", {}).get("synthetic", {}).get("frames")}
+
+
 def merge_results(base: Mapping[str, Any], new: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with the models measured in ``new`` added, or replacing their earlier figures.
 
@@ -503,7 +508,9 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         f"| {_fmt(here[wave]['low']['epe'])} |",
         "",
         "The `w/o HPU` ablation was not trained: a third run of the same budget did not fit the machine's",
-        "time (each small run is about three CPU-hours).",
+        "time (each small run is about three CPU-hours). The choices made before these runs (the",
+        "generator's settings, the LSA's form) and the training step's time are measured on",
+        "[Training the small models](results/training.md).",
         "",
         "## Regenerate",
         "",
@@ -567,22 +574,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     from kstereo.io import atomic_write
 
     if args.command == "measure":
+        from benchmark.report import results_to_extend
+
         target = Path(args.out) / "results.json"
-        if args.add and args.overwrite:
-            print("--add and --overwrite exclude each other", file=sys.stderr)
-            return 2
-        if args.add and not target.is_file():
-            print(f"--add: {target} does not exist; measure without --add first", file=sys.stderr)
-            return 2
-        if target.exists() and not (args.overwrite or args.add):
-            print(f"{target} exists; pass --overwrite to replace it or --add to merge into it", file=sys.stderr)
+        try:
+            base = results_to_extend(
+                target, args.add, {"iters": args.iters, "scenes": args.scenes}, _settings, args.overwrite
+            )
+        except ValueError as error:
+            print(error, file=sys.stderr)
             return 2
         given = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet}
         ckpts = {name: given[name] for name in args.models}
         results = evaluate(ckpts, args.scenes, args.iters, None)
-        if args.add:
+        if base is not None:
             try:
-                results = merge_results(json.loads(target.read_text()), results)
+                results = merge_results(base, results)
             except ValueError as error:
                 print(f"--add: {error}", file=sys.stderr)
                 return 2

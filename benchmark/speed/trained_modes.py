@@ -41,6 +41,8 @@ from typing import Any
 
 import torch
 
+from benchmark.reproduction import MODELS
+
 __all__ = ["BF16_BOUND", "FIXED_ITERS", "TOLERANCES", "bf16_verdict", "measure_modes", "render_tables"]
 
 #: Fixed iteration counts timed beside the reference 32.
@@ -174,7 +176,7 @@ def bf16_verdict(table: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
     return {**d, "speedup": fp32["time_s"] / bf16["time_s"], "within": within}
 
 
-LABELS = {"raft_stereo_small": "RAFT-Stereo-small", "wavelet_raft_small": "Wavelet-RAFT-small"}
+LABELS = dict(MODELS)
 TITLES = {"motorcycle": "Motorcycle (quarter size)", "synthetic": "synthetic test split"}
 
 
@@ -279,19 +281,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.scenes < 1 or args.repeats < 1:
         print(f"--scenes and --repeats must be at least 1, got {args.scenes} and {args.repeats}", file=sys.stderr)
         return 2
+    from benchmark.report import results_to_extend
+
     out_dir = Path(args.out)
     target = out_dir / "results.json"
-    if args.add and not target.is_file():
-        print(f"--add: {target} does not exist; measure without --add first", file=sys.stderr)
-        return 2
-    if target.exists() and not args.add:
-        print(f"{target} exists; pass --add to merge into it, or choose another --out", file=sys.stderr)
+    try:
+        base = results_to_extend(
+            target,
+            args.add,
+            {"scenes": args.scenes, "repeats": args.repeats},
+            lambda r: {"scenes": r.get("scenes"), "repeats": r.get("repeats")},
+        )
+    except ValueError as error:
+        print(error, file=sys.stderr)
         return 2
     given = {"raft_stereo_small": args.raft, "wavelet_raft_small": args.wavelet}
     results = measure_modes({n: given[n] for n in args.models}, args.scenes, args.repeats, not args.no_progress)
-    if args.add:
+    if base is not None:
         try:
-            results = merge(json.loads(target.read_text()), results)
+            results = merge(base, results)
         except ValueError as error:
             print(f"--add: {error}", file=sys.stderr)
             return 2

@@ -116,3 +116,6 @@ def test_measure_add_needs_an_existing_results_file(tmp_path, capsys):
     (tmp_path / "results.json").write_text("{}")
     assert main(["measure", "--out", str(tmp_path)]) == 2
     assert "pass --overwrite to replace it or --add to merge into it" in capsys.readouterr().err
+    (tmp_path / "results.json").write_text(json.dumps({"iters": 32, "datasets": {"synthetic": {"frames": 200}}}))
+    assert main(["measure", "--out", str(tmp_path), "--add", "--iters", "8"]) == 2  # refused before measuring
+    assert "holds a measurement with iters 32; this one would have iters 8" in capsys.readouterr().err

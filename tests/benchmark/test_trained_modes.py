@@ -66,6 +66,9 @@ def test_cli_refuses_before_measuring(tmp_path, capsys):
     (tmp_path / "results.json").write_text(json.dumps(_results()))
     assert trained_modes.main(["--out", str(tmp_path)]) == 2
     assert "exists; pass --add to merge into it" in capsys.readouterr().err
+    (tmp_path / "results.json").write_text(json.dumps(_results()))
+    assert trained_modes.main(["--out", str(tmp_path), "--add", "--scenes", "6"]) == 2  # refused before measuring
+    assert "holds a measurement with scenes 5; this one would have scenes 6" in capsys.readouterr().err
     assert trained_modes.main(["--out", str(tmp_path / "new"), "--scenes", "0"]) == 2
     assert "--scenes and --repeats must be at least 1, got 0 and 3" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
