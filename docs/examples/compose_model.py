@@ -23,8 +23,8 @@ from kstereo.wavelets import dwt_pyramid
 class SmallConfig(IterativeModelConfig):
     """The shared fields (widths, levels, iterations, ...) with this model's defaults."""
 
-    hidden_dims: tuple[int, ...] = (64,)
-    context_dims: tuple[int, ...] = (64,)
+    hidden_dims: tuple[int, ...] = (32,)
+    context_dims: tuple[int, ...] = (32,)
     n_gru_layers: int = 1  # one update level, at 1/4 (n_downsample=2)
     iters: int = 12
     train_iters: int = 8
@@ -38,10 +38,11 @@ class TinyWaveletStereo(IterativeStereoModel):
         super().__init__()
         self.config = config or SmallConfig()
         c = self.config.hidden_dims[0]
-        self.features = FeatureEncoder(out_channels=128, downsample=2)
+        trunk = (16, 32, 64)  # narrow encoder trunks (RAFT-Stereo's: 64, 96, 128): trains in minutes on a CPU
+        self.features = FeatureEncoder(out_channels=64, downsample=2, trunk_widths=trunk)
         self.correlation = Correlation1D(levels=4, radius=4)
         # E_l on LL^1 (half resolution): one stride-2 stage fewer reaches 1/4 of the image
-        self.low = ContextEncoder(((c,), (c,)), norm="batch", downsample=1, num_scales=1)
+        self.low = ContextEncoder(((c,), (c,)), norm="batch", downsample=1, num_scales=1, trunk_widths=trunk)
         self.high = TwoLayerConvExtractor(in_channels=3, hidden_dims=(c,))
         # per-gate biases of the HP-LSTM (4 gates), projected once per forward by initial_state()
         self.context_proj = nn.ModuleList([nn.Conv2d(c, 4 * c, 3, padding=1)])

@@ -30,7 +30,7 @@ PAGES = ["README.md", *(page for page in TUTORIALS if not page.endswith("trainin
 #: (page, reason) of every block that may be skipped; keep it short and honest
 NO_RUN_ALLOWED: set[tuple[str, str]] = set()
 #: pages whose blocks take minutes (they train a model): run with ``-m slow``, not in CI's default run
-SLOW_PAGES = {"docs/tutorials/compose.md"}  # 100 training steps of the composed model, then a benchmark
+SLOW_PAGES = {"docs/tutorials/compose.md"}  # 300 training steps of the composed model, then a benchmark
 
 _FENCE = re.compile(r"^```python[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 _NO_RUN = re.compile(r"<!--\s*no-run:\s*(.*?)\s*-->\s*\Z", re.S)
