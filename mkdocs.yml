@@ -38,6 +38,7 @@ nav:
       - Architecture of the library: architecture.md
       - Results:
           - Speed and memory: results/speed.md
+          - Training the small models: results/training.md
           - Reproduction of the paper's claims: reproduction.md
   - Reference:
       - Conventions: conventions.md

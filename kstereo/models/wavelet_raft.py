@@ -259,3 +259,14 @@ register_model(
     "Wavelet-RAFT narrowed for CPU training: raft_stereo_small's widths plus E_l on LL, E_h and the HPU",
     weights="wavelet_raft_small.safetensors",
 )(WaveletRAFT)
+register_model(
+    "wavelet_raft_small_gru",
+    WaveletRAFTConfig(
+        **SMALL_WIDTHS,  # type: ignore[arg-type]
+        hf_widths=(16, 32, 48),
+        hf_branch_widths=(16, 24),
+        update_operator="gru",
+        ifa_rounds=0,
+    ),
+    "wavelet_raft_small's 'w/o HPU' ablation: RAFT-Stereo's GRU fed with F_h concatenated, no IFA",
+)(WaveletRAFT)

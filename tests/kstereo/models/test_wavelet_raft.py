@@ -22,6 +22,13 @@ def test_registry_presets_express_the_ablations():
     assert (no_fh.update_operator, no_fh.fh_source) == ("hp_lstm", "two_layer_conv")
 
 
+def test_small_ablation_differs_from_wavelet_raft_small_only_by_the_hpu():
+    small_full, small_gru = (kstereo.create_model(n).config for n in ("wavelet_raft_small", "wavelet_raft_small_gru"))
+    differ = {k for k, v in small_full.__dict__.items() if getattr(small_gru, k) != v}
+    assert differ == {"update_operator", "ifa_rounds"}
+    assert (small_gru.update_operator, small_gru.ifa_rounds, small_gru.fh_source) == ("gru", 0, "unet")
+
+
 @pytest.mark.parametrize("name", PRESETS)
 @pytest.mark.parametrize("size", [(64, 128), (45, 77)])
 def test_every_preset_output_shapes(name, size):

@@ -1,0 +1,289 @@
+"""Short training runs that settle a choice by measurement: the generator's settings and the LSA form.
+
+Each *study* trains a few *variants* identically except for the one thing compared, then evaluates
+every run at its training iterations on the embedded Middlebury "Motorcycle" pair (the real image the
+synthetic scenes must transfer to) and on the first scenes of the held-out synthetic test split
+(`benchmark.reproduction.synthetic_test_set`, drawn with the default generator settings):
+
+- ``generator``: ``raft_stereo_small`` on the synthetic scenes with the default settings and with one
+  setting changed at a time — texture source, object count, disparity range, photometric difference
+  between the views — plus the default again with another seed, which measures the run-to-run noise
+  the differences must exceed.
+- ``lsa``: ``wavelet_raft_small`` with the appendix's LSA (``lsa_form="paper"``, a weight in
+  ``[0.5, 1)``) and CBAM's (``"cbam"``, a weight in ``(0, 1)``), on the default scenes, two seeds each.
+
+The short recipe (`SHORT`) is the ``small`` recipe shortened: the same batch, iterations, optimizer
+and one-cycle schedule, over `SHORT` ``["steps"]`` steps on 96x192 crops, so that a run takes minutes
+rather than hours. Its figures rank settings; they are not those of the shipped models.
+
+Run (one process per core; a finished variant is skipped, an interrupted one resumes)::
+
+    python -m benchmark.short_runs train --study generator --out runs/short --variants default textures
+    python -m benchmark.short_runs table --out runs/short
+
+``train`` writes ``<out>/<study>/<variant>/`` (the training run) and ``<out>/<study>/<variant>.json``
+(its evaluation); ``table`` prints the Markdown tables of every study found under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["SHORT", "STUDIES", "Variant", "evaluate_run", "render_tables", "train_variant"]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One short run: what it changes against the study's first variant.
+
+    Attributes:
+        name: the variant's name (its run folder).
+        description: what differs, for the table.
+        model: registered model name.
+        model_options: model config overrides.
+        scene_options: `data_loaders.synthetic.make_scene` options of the training scenes.
+        augmentation: `kstereo.augmentation.presets.sceneflow` options of the training transform.
+        seed: the run's seed (initialization and data order).
+    """
+
+    name: str
+    description: str
+    model: str
+    model_options: Mapping[str, Any] = field(default_factory=dict)
+    scene_options: Mapping[str, Any] = field(default_factory=dict)
+    augmentation: Mapping[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+
+#: The short recipe: the ``small`` recipe's fields that differ.
+SHORT: dict[str, Any] = {"steps": 150, "crop_size": (96, 192), "log_every": 10, "save_every": 50}
+#: The training scenes' disparity range (the ``small`` recipe's: 3/4 of 192 capped at a quarter of 272 px).
+MAX_DISPARITY = 68.0
+#: Scenes of the synthetic test split each run is evaluated on.
+TEST_SCENES = 50
+
+_R, _W = "raft_stereo_small", "wavelet_raft_small"
+_PHOTO, _JITTER, _CBAM = {"image_texture_prob": 1.0}, {"asymmetric_p": 0.6}, {"lsa_form": "cbam"}
+#: The studies and their variants; the first variant of each is the reference.
+STUDIES: dict[str, tuple[Variant, ...]] = {
+    "generator": (
+        Variant("default", "default settings (half the surfaces photo-textured, 6 objects, 1-68 px)", _R),
+        Variant("default_seed1", "default settings, seed 1 (run-to-run noise)", _R, seed=1),
+        Variant("photo_textures", "every surface textured from photographs", _R, scene_options=_PHOTO),
+        Variant("many_objects", "12 objects instead of 6", _R, scene_options={"num_shapes": 12}),
+        Variant("wide_disparity", "disparities up to 96 px instead of 68", _R, scene_options={"max_disparity": 96.0}),
+        Variant(
+            "photometric",
+            "views colour-jittered apart with p = 0.6 instead of 0.2",
+            _R,
+            augmentation={"asymmetric_p": 0.6},
+        ),
+    ),
+    "lsa": (
+        Variant("paper", "LSA as the appendix writes it: sigma(ReLU(W1 GMP) + ReLU(W2 GAP)), in [0.5, 1)", _W),
+        Variant("cbam", "CBAM's LSA: sigma(MLP(GMP) + MLP(GAP)), linear last layer, in (0, 1)", _W, _CBAM),
+        Variant("paper_seed1", "appendix form, seed 1", _W, seed=1),
+        Variant("cbam_seed1", "CBAM form, seed 1", _W, _CBAM, seed=1),
+    ),
+}
+
+
+def _variant(study: str, name: str) -> Variant:
+    if study not in STUDIES:
+        raise ValueError(f"unknown study {study!r}; expected one of {', '.join(STUDIES)}")
+    for variant in STUDIES[study]:
+        if variant.name == name:
+            return variant
+    raise ValueError(
+        f"study {study!r} has no variant {name!r}; expected one of {', '.join(v.name for v in STUDIES[study])}"
+    )
+
+
+def train_variant(variant: Variant, out_dir: str | Path, steps: int | None = None, progress: bool = False) -> Path:
+    """Train ``variant`` with the short recipe into ``out_dir`` (resuming a run found there).
+
+    Returns:
+        The run's last checkpoint.
+    """
+    from data_loaders.synthetic import SyntheticStereoDataset
+    from kstereo.augmentation import presets
+    from kstereo.cli.train_data import SYNTHETIC_SCENES
+    from kstereo.training import Trainer
+    from kstereo.training.recipes import get_recipe
+
+    values = {**SHORT, **({"steps": steps} if steps else {})}
+    config = get_recipe("small").config(
+        model=variant.model, model_options=dict(variant.model_options), seed=variant.seed, **values
+    )
+    h, w = config.crop_size
+    scene_options = {"max_disparity": MAX_DISPARITY, **variant.scene_options}
+    scenes = SyntheticStereoDataset(SYNTHETIC_SCENES, h + 16, w + 16, seed=variant.seed, **scene_options)
+    transform = presets.sceneflow(config.crop_size, **variant.augmentation)
+    out = Path(out_dir)
+    resume = (out / "config.json").is_file()
+    torch.manual_seed(variant.seed)
+    result = Trainer(
+        None if resume else config, out, datasets=[scenes], transforms=[transform], resume=resume, progress=progress
+    ).fit()
+    if result.stopped_by is not None or result.checkpoint is None:
+        raise RuntimeError(
+            f"{variant.name}: stopped by {result.stopped_by} at step {result.step}; run it again to resume"
+        )
+    return result.checkpoint
+
+
+def evaluate_run(checkpoint: str | Path, iters: int, num_scenes: int = TEST_SCENES) -> dict[str, Any]:
+    """EPE, bad-2 and the frequency-region EPEs of a checkpoint on Motorcycle and the synthetic test split.
+
+    ``checkpoint`` is a training checkpoint folder (``step_*``) or a weights file.
+    """
+    from benchmark.methods import ModelMethod
+    from benchmark.protocols import generic, get_protocol
+    from benchmark.reproduction import synthetic_test_set
+    from benchmark.runner import run_benchmark
+    from data_loaders import get_dataset
+    from kstereo.models import load_model
+
+    path = Path(checkpoint)
+    model = load_model(str(path / "model.safetensors" if path.is_dir() else path)).eval()
+    sets = {
+        "motorcycle": (get_dataset("motorcycle"), get_protocol("motorcycle")),
+        "synthetic": (synthetic_test_set(num_scenes), generic("synthetic", "test").with_regions("high", "low")),
+    }
+    out: dict[str, Any] = {}
+    for key, (dataset, protocol) in sets.items():
+        method = ModelMethod(model, model.model_name, "short run", iters)
+        pooled = run_benchmark(dataset, [method], protocol, progress=False).summary["methods"][0]["metrics"]["pooled"]
+        out[key] = {
+            "epe": pooled["all"]["epe"],
+            "bad2": pooled["all"]["bad2"],
+            "epe_high": pooled["high"]["epe"],
+            "epe_low": pooled["low"]["epe"],
+        }
+    return out
+
+
+def _loss_tail(run_dir: Path, last: int = 3) -> float:
+    """The mean training loss of the last ``last`` log records (smoother than one batch's)."""
+    records = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines() if line.strip()]
+    losses = [r["loss"] for r in records if r.get("kind") == "train" and "loss" in r]
+    tail = losses[-last:]
+    return sum(tail) / len(tail) if tail else float("nan")
+
+
+def render_tables(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
+    """Markdown tables ``{study: {variant: result}}``, one per study, in `STUDIES` order.
+
+    Columns: EPE, bad-2 and EPE in the high-frequency region on Motorcycle and on the synthetic test
+    split, the training loss of the last log records and the training minutes (EPE-low, nearly all
+    pixels, is in the JSON).
+
+    Examples:
+        >>> m = {"epe": 5.0, "bad2": 50.0, "epe_high": 6.0, "epe_low": 4.9}
+        >>> r = {"description": "d", "steps": 10, "loss": 9.0, "seconds": 60.0, "motorcycle": m, "synthetic": m}
+        >>> print(render_tables({"lsa": {"cbam": r}}).splitlines()[4])
+        | cbam | d | 5.00 | 50.0 | 6.00 | 5.00 | 50.0 | 6.00 | 9.00 | 1.0 |
+    """
+    lines: list[str] = []
+    for study in STUDIES:
+        rows = results.get(study)
+        if not rows:
+            continue
+        steps = sorted({r["steps"] for r in rows.values()})
+        lines += [
+            f"### Study `{study}` ({', '.join(map(str, steps))} steps)",
+            "",
+            "| variant | what differs | Moto EPE | Moto bad-2 % | Moto EPE-high | synth EPE | synth bad-2 % "
+            "| synth EPE-high | final loss | minutes |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        known = [v.name for v in STUDIES[study]]
+        order = [n for n in known if n in rows] + sorted(set(rows) - set(known))
+        for name in order:
+            r = rows[name]
+            cells = [name, r["description"]]
+            for key in ("motorcycle", "synthetic"):
+                cells += [f"{r[key]['epe']:.2f}", f"{r[key]['bad2']:.1f}", f"{r[key]['epe_high']:.2f}"]
+            cells += [f"{r['loss']:.2f}", f"{r['seconds'] / 60:.1f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _collect(out: Path) -> dict[str, dict[str, Any]]:
+    results: dict[str, dict[str, Any]] = {}
+    for study in STUDIES:
+        for path in sorted((out / study).glob("*.json")):
+            results.setdefault(study, {})[path.stem] = json.loads(path.read_text())
+    return results
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmark.short_runs", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    train = sub.add_parser("train", help="train and evaluate variants of a study")
+    train.add_argument("--study", required=True, choices=list(STUDIES))
+    train.add_argument("--variants", nargs="+", default=None, help="default: all of the study's")
+    train.add_argument("--out", required=True, help="output folder")
+    train.add_argument("--steps", type=int, default=None, help=f"steps per run (default {SHORT['steps']})")
+    train.add_argument("--progress", action="store_true", help="show a progress bar")
+    table = sub.add_parser("table", help="print the tables of the studies found under --out")
+    table.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    if args.command == "table":
+        results = _collect(out)
+        if not results:
+            print(f"no study results under {out}", file=sys.stderr)
+            return 2
+        print(render_tables(results))
+        return 0
+    if args.steps is not None and args.steps < 1:
+        print(f"--steps must be at least 1, got {args.steps}", file=sys.stderr)
+        return 2
+    try:
+        variants = [_variant(args.study, n) for n in (args.variants or [v.name for v in STUDIES[args.study]])]
+    except ValueError as error:
+        print(error, file=sys.stderr)
+        return 2
+    from kstereo.io import atomic_write_text
+
+    for variant in variants:
+        target = out / args.study / f"{variant.name}.json"
+        if target.is_file():
+            print(f"{variant.name}: done ({target})")
+            continue
+        run_dir = out / args.study / variant.name
+        start = time.perf_counter()
+        checkpoint = train_variant(variant, run_dir, args.steps, args.progress)
+        trained = time.perf_counter() - start
+        config = json.loads((run_dir / "config.json").read_text())
+        metrics = evaluate_run(checkpoint, iters=config["train_iters"])
+        record = {
+            "description": variant.description,
+            "variant": {k: v for k, v in variant.__dict__.items() if k not in ("name", "description")},
+            "steps": config["steps"],
+            "loss": _loss_tail(run_dir),
+            "seconds": trained,
+            "threads": torch.get_num_threads(),
+            **metrics,
+        }
+        atomic_write_text(target, json.dumps(record, indent=1, default=dict))
+        moto = metrics["motorcycle"]
+        print(
+            f"{variant.name}: Motorcycle EPE {moto['epe']:.2f} px, bad-2 {moto['bad2']:.1f} % ({trained / 60:.1f} min)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
