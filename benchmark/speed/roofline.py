@@ -66,6 +66,7 @@ class StageProfiler:
         self.seconds: dict[str, float] = {}
         self.flops: dict[str, int] = {}
         self.calls: dict[str, int] = {}
+        self.total_flops = 0  # of the whole ``with`` block, stages or not (counted runs only)
 
     def _reset(self) -> None:
         self.seconds = dict.fromkeys(self.stages, 0.0)
@@ -116,6 +117,7 @@ class StageProfiler:
             if counter is not None:
                 with counter:
                     yield self
+                self.total_flops = int(counter.get_total_flops())
             else:
                 yield self
         finally:
@@ -137,12 +139,7 @@ def profile_forward(
     prof = StageProfiler(stages)
     with prof.active(count_flops=True):
         run()
-        counted = dict(prof.flops)
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as total_counter:
-        run()
-    total_flops = int(total_counter.get_total_flops())
+    counted, total_flops = dict(prof.flops), prof.total_flops
     per_run: list[dict[str, float]] = []
     for _ in range(repeats):
         with prof.active():
