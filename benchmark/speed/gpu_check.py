@@ -101,12 +101,11 @@ def check_parity(device: torch.device, size: tuple[int, int], seed: int = 0) -> 
 def _runners(args: argparse.Namespace, device: torch.device, left: Any, right: Any) -> dict[str, Callable[[], Any]]:
     runners: dict[str, Callable[[], Any]] = {}
     if args.official_raft:
-        import kstereo
-        from benchmark.speed.official_vs_kstereo import build_official
+        from benchmark.speed.official_vs_kstereo import build_official_pair
 
-        official = build_official(Path(args.official_raft), args.seed)
-        ours = kstereo.load_model({"module." + k: v for k, v in official.state_dict().items()}).eval().to(device)
+        official, ours = build_official_pair(Path(args.official_raft), args.seed)
         official.to(device)
+        ours.to(device)
 
         def run_official(bf16: bool) -> Any:
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):

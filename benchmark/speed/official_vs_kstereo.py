@@ -136,6 +136,15 @@ def build_official(repo: Path, seed: int) -> Any:
     return model.eval()
 
 
+def build_official_pair(repo: Path, seed: int) -> tuple[Any, Any]:
+    """The official RAFT-Stereo (`build_official`) and kstereo's with the same weights, both in eval mode."""
+    import kstereo
+
+    official = build_official(repo, seed)
+    ours = kstereo.load_model({"module." + k: v for k, v in official.state_dict().items()}).eval()
+    return official, ours
+
+
 def _timed(fn: Callable[[], Any], clock: Callable[[], float] = time.perf_counter) -> tuple[float, Any]:
     t0 = clock()
     out = fn()
@@ -165,9 +174,7 @@ def build_runners(
     stages = {} if stages is None else stages
     official = None
     if args.official_repo:
-        official = build_official(Path(args.official_repo), args.seed)
-        sd = {"module." + k: v for k, v in official.state_dict().items()}
-        ours = kstereo.load_model(sd).eval()
+        official, ours = build_official_pair(Path(args.official_repo), args.seed)
         runners[OFFICIAL] = lambda: -official(255 * left, 255 * right, iters=args.iters, test_mode=True)[1][:, :1]
         stages[OFFICIAL] = official_stages(official)
     else:

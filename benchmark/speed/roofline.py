@@ -135,6 +135,13 @@ def profile_forward(
 
     One extra forward counts the FLOPs (the counter slows it; its time is not used). Returns
     ``{stage: {"seconds", "gflop", "gflops"}}`` for every stage, ``other`` and ``total``.
+
+    Examples:
+        >>> conv, x = nn.Conv2d(8, 8, 3, padding=1), torch.rand(1, 8, 16, 16)
+        >>> with torch.no_grad():
+        ...     p = profile_forward(lambda: conv(x).relu(), {"encoders": [(conv, "forward")]})
+        >>> round(p["encoders"]["gflop"] * 1e9) == 2 * 8 * 8 * 9 * 256, p["other"]["gflop"]
+        (True, 0.0)
     """
     prof = StageProfiler(stages)
     with prof.active(count_flops=True):
@@ -162,6 +169,11 @@ def conv_peak(shapes: Sequence[tuple[int, int, int, int]] = PEAK_SHAPES, runs: i
     """The best GFLOP/s of ``F.conv2d`` 3x3 (float32, ``channels_last``, batch 1) over ``shapes``.
 
     Returns ``{"gflops": best, "shapes": {"CinxCoutxHxW": GFLOP/s}}``.
+
+    Examples:
+        >>> peak = conv_peak([(8, 8, 16, 16)], runs=1)
+        >>> list(peak["shapes"]), peak["gflops"] > 0
+        (['8x8x16x16'], True)
     """
     results: dict[str, float] = {}
     with torch.inference_mode():
@@ -181,17 +193,30 @@ def _time(fn: Callable[[], Any]) -> float:
 
 
 def kstereo_stages(model: nn.Module) -> dict[str, list[Target]]:
-    """The stages of a kstereo iterative model (RAFT-Stereo, Wavelet-RAFT, a composed one)."""
+    """The stages of a kstereo iterative model (RAFT-Stereo, Wavelet-RAFT, a composed one).
+
+    The context projections count with the encoders (a ``ModuleList`` is never called itself: each of
+    its convolutions is wrapped).
+
+    Examples:
+        >>> import kstereo
+        >>> m = kstereo.create_model("raft_stereo", hidden_dims=(16, 16, 16), context_dims=(16, 16, 16))
+        >>> stages = kstereo_stages(m)
+        >>> sorted(stages), len(stages["encoders"])  # 2 encoders + 3 projections
+        (['correlation', 'encoders', 'update', 'upsampling'], 5)
+    """
     from kstereo import correlation
 
     encoders = [
         (m, "forward")
-        for name in ("feature_encoder", "context_encoder", "low_encoder", "high_encoder", "context_proj")
+        for name in ("feature_encoder", "context_encoder", "low_encoder", "high_encoder")
         if (m := getattr(model, name, None)) is not None
     ]
-    if hasattr(model, "context_proj") and isinstance(model.context_proj, nn.ModuleList):
-        encoders = [t for t in encoders if t[0] is not model.context_proj]
-        encoders += [(conv, "forward") for conv in model.context_proj]
+    proj = getattr(model, "context_proj", None)
+    if isinstance(proj, nn.ModuleList):
+        encoders += [(conv, "forward") for conv in proj]
+    elif proj is not None:
+        encoders.append((proj, "forward"))
     lookups = [
         (cls, "__call__")
         for cls in vars(correlation).values()
