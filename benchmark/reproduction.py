@@ -28,6 +28,10 @@ The two models can be measured apart (for instance each as soon as its training 
 ``measure --models raft_stereo_small --out runs/repro`` and then
 ``measure --models wavelet_raft_small --out runs/repro --add`` (`merge_results`).
 
+The paper's "w/o HPU" ablation at the same scale, ``wavelet_raft_small_gru`` (`ABLATIONS`), joins them
+where it ships weights (or ``--gru`` names a checkpoint): its figures go into every table and into a
+section of its own, against the paper's ablation table.
+
 The goals the page reports as reached or not come from the trained-models issue and the paper:
 Wavelet-RAFT-small has a lower EPE in the high-frequency region than RAFT-Stereo-small at equal
 iterations; Wavelet-RAFT-small at 8 iterations is no worse than RAFT-Stereo-small at 32; both
@@ -52,8 +56,12 @@ from typing import Any
 import torch
 
 __all__ = [
+    "ABLATIONS",
+    "LABELS",
     "MODELS",
     "TEST_SCENES",
+    "ablation_rows",
+    "default_models",
     "evaluate",
     "goals",
     "iterations_to_reach",
@@ -68,6 +76,16 @@ MODELS: tuple[tuple[str, str], ...] = (
     ("raft_stereo_small", "RAFT-Stereo-small"),
     ("wavelet_raft_small", "Wavelet-RAFT-small"),
 )
+#: The paper's ablations trained at the same scale: (registry name, label); measured where they ship weights.
+ABLATIONS: tuple[tuple[str, str], ...] = (("wavelet_raft_small_gru", "Wavelet-RAFT-small w/o HPU"),)
+#: Page labels of every model the page knows.
+LABELS: dict[str, str] = dict(MODELS + ABLATIONS)
+#: The paper's ablation table (Table 5, Scene Flow test set): EPE (px) and D1 (%).
+PAPER_ABLATION: dict[str, tuple[float, float]] = {
+    "Baseline (RAFT-Stereo)": (0.62, 8.40),
+    "w/o HPU": (0.58, 7.29),
+    "Full model (Wavelet-RAFT)": (0.52, 6.21),
+}
 #: Scenes of the held-out synthetic test split.
 TEST_SCENES = 200
 #: Iterations of the evaluation (the curves run 1..ITERS).
@@ -96,6 +114,14 @@ def synthetic_test_set(num_scenes: int = TEST_SCENES, recipe: str = "small") -> 
     )
 
 
+def default_models() -> list[str]:
+    """The models ``measure`` evaluates by default: both `MODELS` and the `ABLATIONS` that ship weights."""
+    from kstereo.models import list_pretrained
+
+    shipped = set(list_pretrained())
+    return [name for name, _ in MODELS] + [name for name, _ in ABLATIONS if name in shipped]
+
+
 def _load(name: str, checkpoint: str | None) -> torch.nn.Module:
     from kstereo.models import load_model
 
@@ -116,7 +142,7 @@ def evaluate(
 
     Args:
         checkpoints: ``{registry name: checkpoint path or None}`` (``None``: the shipped weights);
-            default: the shipped weights of both `MODELS`.
+            default: the shipped weights of `default_models` (both `MODELS`, the shipped `ABLATIONS`).
         num_scenes: scenes of the synthetic test split.
         iters: evaluation iterations (the curves run 1..iters).
         out_dir: where the convergence plots go (none when ``None``).
@@ -130,8 +156,8 @@ def evaluate(
     from benchmark.runner import run_benchmark
     from data_loaders import get_dataset
 
-    checkpoints = dict(checkpoints or {name: None for name, _ in MODELS})
-    labels = dict(MODELS)
+    checkpoints = dict(checkpoints or dict.fromkeys(default_models()))
+    labels = LABELS
     models = {name: _load(name, path) for name, path in checkpoints.items()}
     synthetic = generic("synthetic", "test").with_regions("high", "low")
     sets = {
@@ -217,7 +243,7 @@ def plot_results(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) ->
     """Write ``convergence_<dataset>.png`` (EPE against iterations, every model) into ``out_dir``."""
     from benchmark.convergence import plot_convergence
 
-    labels = dict(MODELS)
+    labels = LABELS
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     for key, data in results["datasets"].items():
         named = {labels.get(n, n): c for n, c in data["convergence"].items()}
@@ -402,9 +428,10 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
     """The Markdown of ``docs/reproduction.md`` for ``results`` (the ``measure`` output)."""
-    labels = {name: label for name, label in MODELS}
-    labels["sgbm"] = "SGBM (OpenCV)"
+    labels = {**LABELS, "sgbm": "SGBM (OpenCV)"}
     iters = int(results["iters"])
+    compared = [name for name in LABELS if name in results["models"]]
+    ablations = [name for name, _ in ABLATIONS if name in results["models"]]
     lines = [
         "# Reproduction: the shipped small models",
         "",
@@ -415,6 +442,15 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         "were trained identically (recipe `small`: same seeds, data order, steps and schedule) on the synthetic",
         "generator only, and differ only by the paper's components (E_l on LL, E_h, the HPU with IFA and",
         "HP-LSTM). This page measures them, and the paper's claim, at that scale.",
+        *(
+            [
+                "The paper's `w/o HPU` ablation was trained the same way (`"
+                + "`, `".join(ablations)
+                + "`, also shipped) and is measured beside them.",
+            ]
+            if ablations
+            else []
+        ),
         "",
         "## The models",
         "",
@@ -448,13 +484,13 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
                 f"| {_fmt(m['low']['epe'])} |"
             )
         lines += ["", "EPE, EPE-high and EPE-low against iterations:", ""]
-        lines += ["| iterations | " + " | ".join(f"{labels[n]} EPE / high / low" for n, _ in MODELS) + " |"]
-        lines += ["|---|" + "---|" * len(MODELS)]
+        lines += ["| iterations | " + " | ".join(f"{labels[n]} EPE / high / low" for n in compared) + " |"]
+        lines += ["|---|" + "---|" * len(compared)]
         for k in sorted({1, 2, 4, 8, 12, 16, 24, iters}):
             if k > iters:
                 continue
             cells = []
-            for name, _ in MODELS:
+            for name in compared:
                 c = [_curve(results, key, name, curve)[k - 1] for curve in ("epe", "epe_high", "epe_low")]
                 cells.append(" / ".join(_fmt(v) for v in c))
             lines.append(f"| {k} | " + " | ".join(cells) + " |")
@@ -472,7 +508,7 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
             "Lowest EPE of each curve: "
             + "; ".join(
                 f"{labels[n]} {_fmt(min(c))} at iteration {c.index(min(c)) + 1}"
-                for n, c in ((raft, r_curve), (wave, w_curve))
+                for n, c in ((n, _curve(results, key, n)) for n in compared)
             )
             + f" (a curve that rises again before {iters} makes its {iters}-iteration EPE easy to reach).",
             "",
@@ -507,10 +543,18 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         f"| EPE-low | {p_r['epe_low']} | {p_w['epe_low']} | {_fmt(here[raft]['low']['epe'])} "
         f"| {_fmt(here[wave]['low']['epe'])} |",
         "",
-        "The `w/o HPU` ablation was not trained: a third run of the same budget did not fit the machine's",
-        "time (each small run is about three CPU-hours). The choices made before these runs (the",
-        "generator's settings, the LSA's form) and the training step's time are measured on",
-        "[Training the small models](results/training.md).",
+    ]
+    if ablations:
+        lines += _ablation_section(results, ablations[0], iters)
+    else:
+        lines += [
+            "The `w/o HPU` ablation was not trained: a third run of the same budget did not fit the machine's",
+            "time (each small run is about three CPU-hours).",
+            "",
+        ]
+    lines += [
+        "The choices made before these runs (the generator's settings, the LSA's form) and the training",
+        "step's time are measured on [Training the small models](results/training.md).",
         "",
         "## Regenerate",
         "",
@@ -525,6 +569,76 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def ablation_rows(results: Mapping[str, Any], ablation: str, iters_at: Sequence[int]) -> list[dict[str, Any]]:
+    """Per dataset, the paper's ablation order checked: full model < ``ablation`` < baseline, in EPE.
+
+    For each dataset and each iteration count of ``iters_at``, the EPE and EPE-high of the baseline
+    (RAFT-Stereo-small), the ablation and the full model (Wavelet-RAFT-small), whether the full model
+    beats the ablation (the HPU's own effect) and whether the three are in the paper's order.
+
+    Examples:
+        >>> def curves(*epe):
+        ...     return {"pooled": {"epe": list(epe), "epe_high": [e * 2 for e in epe]}}
+        >>> conv = {"raft_stereo_small": curves(3.0, 2.0), "gru": curves(2.5, 1.9)}
+        >>> conv["wavelet_raft_small"] = curves(2.6, 1.8)
+        >>> rows = ablation_rows({"datasets": {"d": {"convergence": conv}}}, "gru", [1, 2])
+        >>> [(r["iterations"], r["hpu_better"], r["paper_order"]) for r in rows]
+        [(1, False, False), (2, True, True)]
+    """
+    (raft, _), (wave, _) = MODELS
+    rows = []
+    for dataset in results["datasets"]:
+        for k in iters_at:
+            row: dict[str, Any] = {"dataset": dataset, "iterations": k}
+            for role, name in (("baseline", raft), ("ablation", ablation), ("full", wave)):
+                row[role] = {c: _curve(results, dataset, name, c)[k - 1] for c in ("epe", "epe_high")}
+            row["hpu_better"] = row["full"]["epe"] < row["ablation"]["epe"]
+            row["paper_order"] = row["full"]["epe"] < row["ablation"]["epe"] < row["baseline"]["epe"]
+            rows.append(row)
+    return rows
+
+
+def _ablation_section(results: Mapping[str, Any], ablation: str, iters: int) -> list[str]:
+    """The page's section on the ``w/o HPU`` ablation: its figures beside the paper's ablation table."""
+    (_, raft_label), (wave, wave_label) = MODELS
+    label = LABELS[ablation]
+    paper = PAPER_ABLATION
+    lines = [
+        "## The `w/o HPU` ablation",
+        "",
+        f"`{ablation}` is `{wave}` with RAFT-Stereo's ConvGRU, fed with $F_h$ concatenated, in place of the HPU",
+        "(no IFA, no HP-LSTM; the encoders and every other field equal), trained with the same recipe, seed and",
+        "data. The paper's ablation (its Table 5, Scene Flow test set) replaces the HPU the same way:",
+        f"EPE {paper['Baseline (RAFT-Stereo)'][0]} (RAFT-Stereo) → {paper['w/o HPU'][0]} (w/o HPU) → "
+        f"{paper['Full model (Wavelet-RAFT)'][0]} px (Wavelet-RAFT), D1 {paper['Baseline (RAFT-Stereo)'][1]} → "
+        f"{paper['w/o HPU'][1]} → {paper['Full model (Wavelet-RAFT)'][1]} %.",
+        "",
+        f"| data | iterations | {raft_label} EPE / high | {label} EPE / high | {wave_label} EPE / high "
+        "| HPU lower EPE than w/o HPU | the paper's order |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in ablation_rows(results, ablation, sorted({8, iters})):
+        cells = [f"{_fmt(r[role]['epe'])} / {_fmt(r[role]['epe_high'])}" for role in ("baseline", "ablation", "full")]
+        lines.append(
+            f"| {r['dataset']} | {r['iterations']} | "
+            + " | ".join(cells)
+            + f" | {'yes' if r['hpu_better'] else '**no**'} | {'yes' if r['paper_order'] else '**no**'} |"
+        )
+    counts = []
+    for dataset in results["datasets"]:
+        full, abl = _curve(results, dataset, wave), _curve(results, dataset, ablation)
+        full_h, abl_h = _curve(results, dataset, wave, "epe_high"), _curve(results, dataset, ablation, "epe_high")
+        lower = sum(f < a for f, a in zip(full, abl, strict=True))
+        lower_h = sum(f < a for f, a in zip(full_h, abl_h, strict=True))
+        counts.append(f"{dataset}: lower EPE at {lower} and lower EPE-high at {lower_h} of {len(full)} iterations")
+    lines += [
+        "",
+        f"{wave_label} against {label}, iteration by iteration: " + "; ".join(counts) + ".",
+        "",
+    ]
+    return lines
 
 
 def _sgbm_note(summary: Mapping[str, Any]) -> str:
@@ -544,14 +658,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     m.add_argument("--out", required=True, help="output folder (results.json, convergence_*.png)")
     m.add_argument("--raft", default=None, help="raft_stereo_small checkpoint (default: the shipped weights)")
     m.add_argument("--wavelet", default=None, help="wavelet_raft_small checkpoint (default: the shipped weights)")
+    m.add_argument(
+        "--gru", default=None, help="wavelet_raft_small_gru (w/o HPU) checkpoint (default: the shipped weights)"
+    )
     m.add_argument("--scenes", type=int, default=TEST_SCENES, help="synthetic test scenes (default %(default)s)")
     m.add_argument("--iters", type=int, default=ITERS, help="evaluation iterations (default %(default)s)")
     m.add_argument(
         "--models",
         nargs="+",
-        choices=[name for name, _ in MODELS],
-        default=[name for name, _ in MODELS],
-        help="measure only these (default: both)",
+        choices=list(LABELS),
+        default=None,
+        help="measure only these (default: both models, and the ablation where its weights ship or --gru is given)",
     )
     m.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
     m.add_argument(
@@ -584,8 +701,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as error:
             print(error, file=sys.stderr)
             return 2
-        given = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet}
-        ckpts = {name: given[name] for name in args.models}
+        given = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet, ABLATIONS[0][0]: args.gru}
+        names = args.models or default_models() + ([ABLATIONS[0][0]] if args.gru else [])
+        ckpts = {name: given[name] for name in dict.fromkeys(names)}
         results = evaluate(ckpts, args.scenes, args.iters, None)
         if base is not None:
             try:

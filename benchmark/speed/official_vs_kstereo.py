@@ -13,7 +13,11 @@ What it does, in one process:
 4. prints medians, bests, ratios and the peak resident memory of each model's forward;
 5. with ``--roofline``, profiles one more forward of each fp32 model per stage (encoders, correlation,
    update, upsampling, other: seconds, GFLOP and GFLOP/s against the machine's measured 3x3-convolution
-   peak; `benchmark.speed.roofline`), so that the distance to the roofline is visible stage by stage.
+   peak; `benchmark.speed.roofline`), so that the distance to the roofline is visible stage by stage;
+6. with ``--kernels`` (implied by ``--roofline``), runs every timed forward under `torch.profiler` and
+   reports the time spent inside convolutions and matrix products: the official's median forward divided
+   by a model's median time in them is the most any rewrite of everything else could reach with these
+   kernels (the profiler adds a few microseconds per operator to the timed runs).
 
 Peak memory is measured separately, after the timings: each model runs one forward in a fresh process of
 its own (the same script with ``--memory-child``), which reports its peak resident set (``VmHWM``, or
@@ -233,7 +237,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     stages: dict[str, Any] = {}
     runners, with_official = build_runners(args, left, right, stages)
 
+    from benchmark.speed.roofline import profile_kernels
+
     times: dict[str, list[float]] = {k: [] for k in runners}
+    kernels: dict[str, list[dict[str, float]]] = {k: [] for k in runners}
     outputs: dict[str, Any] = {}
     load0 = os.getloadavg()[0]
     with torch.inference_mode():
@@ -243,7 +250,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             print(f"warm-up done: {name}", flush=True)
         for r in range(args.runs):
             for name, fn in runners.items():
-                dt, out = _timed(fn, time.thread_time if args.clock == "cpu" else time.perf_counter)
+                if args.kernels:
+                    k, out = profile_kernels(fn)
+                    dt = k["total"]
+                    kernels[name].append(k)
+                else:
+                    dt, out = _timed(fn, time.thread_time if args.clock == "cpu" else time.perf_counter)
                 times[name].append(dt)
                 outputs[name] = out
                 print(f"run {r + 1}/{args.runs} {name}: {dt:.2f} s", flush=True)
@@ -272,6 +284,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "median_s": statistics.median(v),
                 "best_s": min(v),
                 "times_s": [round(t, 3) for t in v],
+                **({"kernels_s": kernels[k]} if kernels[k] else {}),
                 **(
                     {"peak_rss_mb": memory[k]["peak_mb"], "baseline_rss_mb": memory[k]["baseline_mb"]} if memory else {}
                 ),
@@ -331,6 +344,12 @@ def _print(result: dict[str, Any]) -> None:
             f"parity kstereo vs official: max {p['max_abs_px']:.2e} px, mean {p['mean_abs_px']:.2e} px "
             f"({'within' if p['within_tolerance'] else 'OUTSIDE'} {TOLERANCE_MAX:g} / {TOLERANCE_MEAN:g})"
         )
+    if any("kernels_s" in m for m in models.values()):
+        from benchmark.speed.roofline import median_kernels, render_kernels
+
+        medians = {name: median_kernels(m["kernels_s"]) for name, m in models.items() if "kernels_s" in m}
+        print("\ntime inside the convolutions and matrix products in the timed runs (torch.profiler; medians)")
+        print(render_kernels(medians, (OFFICIAL, off["median_s"]) if off is not None else None))
     if "roofline" in result:
         from benchmark.speed.roofline import render
 
@@ -386,6 +405,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--roofline", action="store_true", help="also profile each fp32 model per stage (GFLOP/s vs the conv peak)"
     )
+    parser.add_argument(
+        "--kernels",
+        action="store_true",
+        help="run every timed forward under torch.profiler: the time inside convolutions and matrix products "
+        "(implied by --roofline)",
+    )
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -393,6 +418,9 @@ def main(argv: list[str] | None = None) -> int:
         _restart_with_tuned_malloc(list(sys.argv[1:] if argv is None else argv))
     if args.clock == "cpu" and args.threads != 1:
         parser.error("--clock cpu measures one thread's CPU time: use it with --threads 1")
+    args.kernels = args.kernels or args.roofline
+    if args.kernels and args.clock == "cpu":
+        parser.error("--kernels and --roofline measure wall time: use them with --clock wall")
     if args.memory_child:
         print(json.dumps(memory_child(args)))
         return 0

@@ -23,6 +23,7 @@ RAFT-Stereo's stages side by side); on its own::
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -33,7 +34,20 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["STAGES", "StageProfiler", "conv_peak", "kstereo_stages", "official_stages", "profile_forward", "render"]
+__all__ = [
+    "KERNELS",
+    "STAGES",
+    "StageProfiler",
+    "conv_peak",
+    "kernel_seconds",
+    "kstereo_stages",
+    "median_kernels",
+    "official_stages",
+    "profile_forward",
+    "profile_kernels",
+    "render",
+    "render_kernels",
+]
 
 #: Stage names in table order (``other`` is the rest of the forward).
 STAGES: tuple[str, ...] = ("encoders", "correlation", "update", "upsampling", "other")
@@ -41,6 +55,13 @@ STAGES: tuple[str, ...] = ("encoders", "correlation", "update", "upsampling", "o
 #: 3x3 convolution shapes of RAFT-Stereo at 384x1248, as ``(C_in, C_out, H, W)``: the finest GRU's gate
 #: convolution (``[h, motion, up(h1)]`` -> 128 at 1/4), a 1/8 gate and an encoder layer at 1/4.
 PEAK_SHAPES: tuple[tuple[int, int, int, int], ...] = ((384, 128, 96, 312), (256, 128, 48, 156), (96, 96, 96, 312))
+
+#: The operators that do a forward's arithmetic, as `torch.profiler` names them: every convolution enters
+#: through ``aten::convolution`` (whichever backend runs it), matrix products through these four.
+KERNELS: dict[str, tuple[str, ...]] = {
+    "convolutions": ("aten::convolution",),
+    "matrix products": ("aten::mm", "aten::bmm", "aten::addmm", "aten::baddbmm"),
+}
 
 Target = tuple[Any, str]  # (object or class, attribute name)
 
@@ -186,6 +207,99 @@ def conv_peak(shapes: Sequence[tuple[int, int, int, int]] = PEAK_SHAPES, runs: i
     return {"gflops": max(results.values()), "shapes": results}
 
 
+def _union_seconds(intervals: Sequence[tuple[float, float]]) -> float:
+    """Length of the union of ``(start, end)`` intervals (nested or overlapping ones count once)."""
+    total, end = 0.0, float("-inf")
+    for a, b in sorted(intervals):
+        if b > end:
+            total += b - max(a, end)
+            end = b
+    return total
+
+
+def profile_kernels(run: Callable[[], Any]) -> tuple[dict[str, float], Any]:
+    """`kernel_seconds` of one ``run()``, and what it returned."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        result = run()
+        total = time.perf_counter() - t0
+    spans: dict[str, list[tuple[float, float]]] = {group: [] for group in KERNELS}
+    for event in prof.events():  # operators are recorded where they are called (here, one thread)
+        for group, names in KERNELS.items():
+            if event.name in names:
+                spans[group].append((event.time_range.start / 1e6, event.time_range.end / 1e6))
+    out = {group: _union_seconds(v) for group, v in spans.items()}
+    out["kernels"] = min(total, _union_seconds([span for v in spans.values() for span in v]))
+    out["total"], out["rest"] = total, total - out["kernels"]
+    return out, result
+
+
+def kernel_seconds(run: Callable[[], Any]) -> dict[str, float]:
+    """How much of one ``run()`` is spent inside the arithmetic operators of `KERNELS`.
+
+    One forward under `torch.profiler` (CPU activities, a few microseconds per operator): the wall time
+    of the calls to each group's operators, nested calls counted once (a matrix product inside a
+    convolution belongs to the convolution). ``kernels`` is the union of all groups; ``rest`` the time
+    outside them (element-wise arithmetic, copies, the Python between the operators). ``kernels`` bounds
+    what any rewrite of the rest can gain: with the same convolution and matrix kernels, the forward
+    cannot take less.
+
+    Returns:
+        ``{"total", "kernels", "rest", <group>...}`` in seconds.
+
+    Examples:
+        >>> conv, x = nn.Conv2d(8, 8, 3, padding=1), torch.rand(1, 8, 32, 32)
+        >>> with torch.inference_mode():
+        ...     k = kernel_seconds(lambda: conv(x).relu().flatten(1) @ torch.rand(8192, 4))
+        >>> 0 < k["convolutions"] <= k["kernels"] <= k["total"], k["kernels"] + k["rest"] == k["total"]
+        (True, True)
+    """
+    return profile_kernels(run)[0]
+
+
+def render_kernels(kernels: Mapping[str, Mapping[str, float]], reference: tuple[str, float] | None = None) -> str:
+    """A Markdown table of `kernel_seconds` per model and the speed-up each could reach at most.
+
+    The last column divides a forward time by the model's time in its kernels: the speed-up a model
+    would reach if everything outside its convolutions and matrix products took no time. That time is
+    ``reference = (name, seconds)``'s (e.g. the official code's measured forward), or, without one, the
+    model's own forward.
+
+    Examples:
+        >>> k = {"ours": {"total": 8.0, "kernels": 6.0, "rest": 2.0, "convolutions": 5.5, "matrix products": 0.5}}
+        >>> print(render_kernels(k, ("theirs", 12.0)).splitlines()[2])
+        | ours | 8.00 | 5.50 | 0.50 | 2.00 (25 %) | 2.00x |
+        >>> print(render_kernels(k).splitlines()[0].split("|")[-2].strip())
+        its forward / time in them (the ceiling)
+    """
+    name = reference[0] if reference is not None else "its forward"
+    lines = [
+        "| model | forward (s) | in convolutions | in matrix products | outside them (share) "
+        f"| {name} / time in them (the ceiling) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for model, k in kernels.items():
+        seconds = reference[1] if reference is not None else k["total"]
+        lines.append(
+            f"| {model} | {k['total']:.2f} | {k['convolutions']:.2f} | {k['matrix products']:.2f} "
+            f"| {k['rest']:.2f} ({100 * k['rest'] / k['total']:.0f} %) | {seconds / k['kernels']:.2f}x |"
+        )
+    return "\n".join(lines)
+
+
+def median_kernels(runs: Sequence[Mapping[str, float]]) -> dict[str, float]:
+    """The per-key median of several `kernel_seconds` results (e.g. one per timed run).
+
+    Examples:
+        >>> runs = [{"total": 3.0, "kernels": 2.0}, {"total": 5.0, "kernels": 4.0}, {"total": 4.0, "kernels": 1.0}]
+        >>> median_kernels(runs)
+        {'total': 4.0, 'kernels': 2.0}
+    """
+    return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+
+
 def _time(fn: Callable[[], Any]) -> float:
     t0 = time.perf_counter()
     fn()
@@ -295,15 +409,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         + ", ".join(f"{k}: {v:.0f}" for k, v in peak["shapes"].items())
         + ")"
     )
-    profiles = {}
+    profiles, kernels = {}, {}
     with torch.inference_mode():
         for name in args.models:
             model = kstereo.create_model(name).eval()
             model(left, right, iters=1)  # warm-up
-            profiles[name] = profile_forward(
-                lambda m=model: m(left, right, iters=args.iters), kstereo_stages(model), args.repeats
-            )
+            forward = functools.partial(model, left, right, iters=args.iters)
+            profiles[name] = profile_forward(forward, kstereo_stages(model), args.repeats)
+            kernels[name] = kernel_seconds(forward)
     print(render(profiles, peak["gflops"]))
+    print()
+    print(render_kernels(kernels))
     return 0
 
 

@@ -6,7 +6,15 @@ import shutil
 
 import pytest
 
-from benchmark.reproduction import iterations_to_reach, main, merge_results, package_run
+from benchmark.reproduction import (
+    ablation_rows,
+    goals,
+    iterations_to_reach,
+    main,
+    merge_results,
+    package_run,
+    render_page,
+)
 from kstereo.checkpoint import read_checkpoint_header
 from kstereo.cli import main as kstereo_main
 from kstereo.models import load_model
@@ -119,3 +127,57 @@ def test_measure_add_needs_an_existing_results_file(tmp_path, capsys):
     (tmp_path / "results.json").write_text(json.dumps({"iters": 32, "datasets": {"synthetic": {"frames": 200}}}))
     assert main(["measure", "--out", str(tmp_path), "--add", "--iters", "8"]) == 2  # refused before measuring
     assert "holds a measurement with iters 32; this one would have iters 8" in capsys.readouterr().err
+
+
+def _page_results(epe_by_model, iters=8):
+    """Results of both data sets for ``render_page``: every model's curve constant at its EPE."""
+    metrics = {"epe": 1.0, "bad1": 1.0, "bad2": 1.0, "bad3": 1.0}
+
+    def entry(name, epe):
+        return {"name": name, "metrics": {"pooled": {r: {**metrics, "epe": epe} for r in ("all", "high", "low")}}}
+
+    sgbm = {**entry("sgbm", 1.5), "params": {"num_disparities": 64}, "search_range": "default 64"}
+    datasets = {}
+    for key in ("synthetic", "motorcycle"):
+        curves = {
+            n: {"pooled": {"epe": [e] * iters, "epe_high": [2 * e] * iters, "epe_low": [e / 2] * iters}}
+            for n, e in epe_by_model.items()
+        }
+        datasets[key] = {
+            "frames": 1,
+            "size": [4, 4],
+            "seconds": 60.0,
+            "summary": {"methods": [sgbm, *(entry(n, e) for n, e in epe_by_model.items())]},
+            "convergence": curves,
+        }
+    results = {
+        "iters": iters,
+        "models": {n: {"parameters": 1e6, "weights": "trained"} for n in epe_by_model},
+        "datasets": datasets,
+        "machine": {"torch": "2", "threads": 1},
+    }
+    results["goals"] = goals(results)
+    return results
+
+
+def test_page_with_the_ablation_has_its_column_and_section():
+    both = {"raft_stereo_small": 3.0, "wavelet_raft_small": 2.0}
+    page = render_page(_page_results({**both, "wavelet_raft_small_gru": 2.5}))
+    assert "| iterations | RAFT-Stereo-small EPE / high / low | Wavelet-RAFT-small EPE / high / low " in page
+    assert "| Wavelet-RAFT-small w/o HPU EPE / high / low |" in page
+    assert "## The `w/o HPU` ablation" in page and "was not trained" not in page
+    # full 2.0 < w/o HPU 2.5 < baseline 3.0: the paper's order, at 8 iterations on both data sets
+    assert "| synthetic | 8 | 3.000 / 6.000 | 2.500 / 5.000 | 2.000 / 4.000 | yes | yes |" in page
+    assert "motorcycle: lower EPE at 8 and lower EPE-high at 8 of 8 iterations" in page
+    worse = render_page(_page_results({**both, "wavelet_raft_small_gru": 1.0}))
+    assert "| motorcycle | 8 | 3.000 / 6.000 | 1.000 / 2.000 | 2.000 / 4.000 | **no** | **no** |" in worse
+    without = render_page(_page_results(both))
+    assert "was not trained" in without and "w/o HPU EPE" not in without
+
+
+def test_ablation_rows_check_the_paper_order():
+    rows = ablation_rows(_page_results({"raft_stereo_small": 3.0, "wavelet_raft_small": 2.0, "g": 3.5}), "g", [8])
+    assert [(r["dataset"], r["hpu_better"], r["paper_order"]) for r in rows] == [
+        ("synthetic", True, False),  # the ablation is worse than the baseline: not the paper's order
+        ("motorcycle", True, False),
+    ]

@@ -7,7 +7,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 import kstereo
 from benchmark.speed import roofline
-from benchmark.speed.roofline import StageProfiler, kstereo_stages, profile_forward
+from benchmark.speed.roofline import StageProfiler, kernel_seconds, kstereo_stages, profile_forward
 
 
 class _Nested(nn.Module):
@@ -65,3 +65,45 @@ def test_render_table():
     text = roofline.render({"m": p}, peak=4.0)
     assert text.splitlines()[0].startswith("| model | stage | seconds")
     assert "| m | update | 1.00 | 100 % | 2.0 | 2 | 0.50 |" in text
+
+
+def test_union_of_nested_and_overlapping_intervals_counts_once():
+    # [0, 4] contains [1, 2]; [3, 6] overlaps it; [8, 9] stands apart: 6 + 1 seconds
+    assert roofline._union_seconds([(3.0, 6.0), (0.0, 4.0), (1.0, 2.0), (8.0, 9.0)]) == pytest.approx(7.0)
+    assert roofline._union_seconds([]) == 0.0
+
+
+def test_kernel_seconds_separates_the_kernels_from_the_rest():
+    import time
+
+    conv, x = nn.Conv2d(16, 16, 3, padding=1), torch.rand(1, 16, 64, 64)
+
+    def run():
+        y = conv(x)
+        time.sleep(0.05)  # outside every kernel
+        return y.flatten(1) @ torch.rand(y[0].numel(), 8)
+
+    with torch.inference_mode():
+        k = kernel_seconds(run)
+    assert set(k) == {*roofline.KERNELS, "kernels", "rest", "total"}
+    assert k["convolutions"] > 0 and k["matrix products"] > 0
+    assert k["kernels"] == pytest.approx(k["convolutions"] + k["matrix products"])  # nothing nested here
+    assert k["rest"] >= 0.05 and k["kernels"] + k["rest"] == pytest.approx(k["total"])
+
+
+def test_kernel_seconds_of_a_kstereo_model():
+    model = kstereo.create_model("raft_stereo", hidden_dims=(16, 16, 16), context_dims=(16, 16, 16)).eval()
+    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    with torch.inference_mode():
+        k = kernel_seconds(lambda: model(left, right, iters=2))
+    # the correlation volume and the disparity head's narrow conv are matrix products
+    assert k["convolutions"] > 0 and k["matrix products"] > 0
+    assert 0 < k["kernels"] <= k["total"]
+
+
+def test_render_kernels_ceiling_against_a_reference_and_alone():
+    k = {"m": {"total": 10.0, "kernels": 8.0, "rest": 2.0, "convolutions": 7.0, "matrix products": 1.0}}
+    against = roofline.render_kernels(k, ("official", 12.0)).splitlines()
+    assert against[0].endswith("| official / time in them (the ceiling) |")
+    assert against[2] == "| m | 10.00 | 7.00 | 1.00 | 2.00 (20 %) | 1.50x |"
+    assert roofline.render_kernels(k).splitlines()[2].endswith("| 1.25x |")

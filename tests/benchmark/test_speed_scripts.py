@@ -20,11 +20,26 @@ def test_official_vs_kstereo_without_official_repo(tmp_path, capsys):
     assert "parity" not in result and "kstereo RAFT-Stereo" in capsys.readouterr().out
 
 
-def test_official_vs_kstereo_errors(tmp_path):
+def test_official_vs_kstereo_kernels_in_every_timed_run(tmp_path, capsys):
+    out = tmp_path / "result.json"
+    args = ["--height", "64", "--width", "96", "--iters", "1", "--wavelet-iters", "0", "--runs", "2", "--warmup", "0"]
+    assert official_vs_kstereo.main([*args, "--threads", "1", "--no-memory", "--kernels", "--json", str(out)]) == 0
+    (model,) = json.loads(out.read_text())["models"].values()
+    assert [k["total"] for k in model["kernels_s"]] == pytest.approx(model["times_s"], abs=1e-3)
+    assert all(0 < k["convolutions"] <= k["kernels"] <= k["total"] for k in model["kernels_s"])
+    printed = capsys.readouterr().out
+    assert "time inside the convolutions and matrix products in the timed runs" in printed
+    assert "| kstereo RAFT-Stereo |" in printed and "| its forward / time in them (the ceiling) |" in printed
+
+
+def test_official_vs_kstereo_errors(tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match="expected a RAFT-Stereo checkout with core/raft_stereo.py"):
         official_vs_kstereo.build_official(tmp_path, 0)
     with pytest.raises(SystemExit):
         official_vs_kstereo.main(["--threads", "2", "--clock", "cpu"])
+    with pytest.raises(SystemExit):
+        official_vs_kstereo.main(["--threads", "1", "--clock", "cpu", "--kernels"])
+    assert "--kernels and --roofline measure wall time: use them with --clock wall" in capsys.readouterr().err
 
 
 def test_load_images_size_and_range():
@@ -68,3 +83,20 @@ def test_bench_wavelets_compile_rows():
 
     report = bench_wavelets.run([(1, 1, 16, 16)], rounds=1, warmup=0, pywt=False, compile=True)
     assert report.count("kstereo, torch.compile") == 2  # forward and inverse
+
+
+def test_layout_probe_layouts_agree_and_the_table_prints(monkeypatch, capsys):
+    from benchmark.speed import layout_probe
+
+    runs = layout_probe.layout_runners(20, 12, 9, 7, seed=1)
+    with torch.inference_mode():
+        outs = {k: layout_probe.dense(f()) for k, f in runs.items()}
+    assert outs["blocked (nChw16c)"].shape == (1, 12, 9, 7)
+    for out in outs.values():
+        torch.testing.assert_close(out, outs["nchw"], rtol=1e-4, atol=1e-5)
+    assert runs["channels_last"]().is_contiguous(memory_format=torch.channels_last)
+    monkeypatch.setattr(layout_probe, "SHAPES", ((8, 16, 6, 10),))
+    assert layout_probe.main(["--threads", "1", "--rounds", "1"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[1].startswith("| C_in -> C_out @ HxW | channels_last (ms) |")
+    assert rows[3].startswith("| 8 -> 16 @ 6x10 |")
