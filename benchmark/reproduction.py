@@ -3,14 +3,15 @@
 Three steps, each a subcommand of ``python -m benchmark.reproduction``:
 
 ``measure``
-    Evaluates SGBM and the two small models (``raft_stereo_small``, ``wavelet_raft_small``) on a
+    Evaluates SGBM and the small models (``raft_stereo_small``, ``wavelet_raft_small``, and the ``w/o HPU``
+    ablation ``wavelet_raft_small_gru`` where its weights ship or ``--gru`` names a checkpoint) on a
     held-out synthetic test split (`SyntheticStereoDataset` with ``split="test"``: a seed stream no
     training set reaches) and on the embedded Middlebury "Motorcycle" pair, with the benchmark
     harness (`benchmark.runner.run_benchmark`): EPE, bad-1/2/3, EPE in the high- and low-frequency
     regions (`kstereo.metrics.frequency_masks`: the paper's Canny masks), and the per-iteration
     curves 1..32 (`benchmark.convergence`). Writes ``results.json`` and the convergence plots into
     ``--out``. The models are the shipped weights (``create_model(name, pretrained=True)``) unless
-    ``--raft``/``--wavelet`` name checkpoints (a training run's ``model.safetensors``).
+    ``--raft``/``--wavelet``/``--gru`` name checkpoints (a training run's ``model.safetensors``).
 ``package``
     Turns a training run's final checkpoint into the shipped weights
     ``kstereo/models/weights/<model>.safetensors``: the kstereo checkpoint format, its header's
@@ -80,7 +81,9 @@ MODELS: tuple[tuple[str, str], ...] = (
 ABLATIONS: tuple[tuple[str, str], ...] = (("wavelet_raft_small_gru", "Wavelet-RAFT-small w/o HPU"),)
 #: Page labels of every model the page knows.
 LABELS: dict[str, str] = dict(MODELS + ABLATIONS)
-#: The paper's ablation table (Table 5, Scene Flow test set): EPE (px) and D1 (%).
+#: The paper's ablation table (its "Ablation study of the effectiveness of proposed modules", Scene Flow
+#: test set): EPE (px) and D1 (%). Its runs are shorter than the main tables' (batch 6, 100k steps against
+#: batch 8, 200k), hence other figures than `PAPER_SCENEFLOW`'s.
 PAPER_ABLATION: dict[str, tuple[float, float]] = {
     "Baseline (RAFT-Stereo)": (0.62, 8.40),
     "w/o HPU": (0.58, 7.29),
@@ -444,9 +447,9 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         "HP-LSTM). This page measures them, and the paper's claim, at that scale.",
         *(
             [
-                "The paper's `w/o HPU` ablation was trained the same way (`"
-                + "`, `".join(ablations)
-                + "`, also shipped) and is measured beside them.",
+                "The paper's `w/o HPU` ablation is measured beside them: "
+                + "; ".join(f"`{n}` ({_weights_note(results['models'][n])})" for n in ablations)
+                + ".",
             ]
             if ablations
             else []
@@ -600,6 +603,14 @@ def ablation_rows(results: Mapping[str, Any], ablation: str, iters_at: Sequence[
     return rows
 
 
+def _weights_note(info: Mapping[str, Any]) -> str:
+    """Where a measured model's weights came from, from its ``results["models"]`` entry."""
+    weights = info.get("weights") or "no weights label"
+    if info.get("checkpoint"):
+        return f"weights {weights}, from the checkpoint `{Path(str(info['checkpoint'])).name}`"
+    return f"shipped weights: {weights}"
+
+
 def _ablation_section(results: Mapping[str, Any], ablation: str, iters: int) -> list[str]:
     """The page's section on the ``w/o HPU`` ablation: its figures beside the paper's ablation table."""
     (_, raft_label), (wave, wave_label) = MODELS
@@ -609,8 +620,10 @@ def _ablation_section(results: Mapping[str, Any], ablation: str, iters: int) -> 
         "## The `w/o HPU` ablation",
         "",
         f"`{ablation}` is `{wave}` with RAFT-Stereo's ConvGRU, fed with $F_h$ concatenated, in place of the HPU",
-        "(no IFA, no HP-LSTM; the encoders and every other field equal), trained with the same recipe, seed and",
-        "data. The paper's ablation (its Table 5, Scene Flow test set) replaces the HPU the same way:",
+        "(no IFA, no HP-LSTM; the encoders and every other field equal); "
+        f"{_weights_note(results['models'][ablation])}.",
+        "The paper's ablation table (Scene Flow test set; its runs shorter than its main tables': batch 6,",
+        "100k steps) replaces the HPU the same way:",
         f"EPE {paper['Baseline (RAFT-Stereo)'][0]} (RAFT-Stereo) → {paper['w/o HPU'][0]} (w/o HPU) → "
         f"{paper['Full model (Wavelet-RAFT)'][0]} px (Wavelet-RAFT), D1 {paper['Baseline (RAFT-Stereo)'][1]} → "
         f"{paper['w/o HPU'][1]} → {paper['Full model (Wavelet-RAFT)'][1]} %.",
@@ -619,7 +632,7 @@ def _ablation_section(results: Mapping[str, Any], ablation: str, iters: int) -> 
         "| HPU lower EPE than w/o HPU | the paper's order |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in ablation_rows(results, ablation, sorted({8, iters})):
+    for r in ablation_rows(results, ablation, sorted({min(8, iters), iters})):
         cells = [f"{_fmt(r[role]['epe'])} / {_fmt(r[role]['epe_high'])}" for role in ("baseline", "ablation", "full")]
         lines.append(
             f"| {r['dataset']} | {r['iterations']} | "
@@ -659,7 +672,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     m.add_argument("--raft", default=None, help="raft_stereo_small checkpoint (default: the shipped weights)")
     m.add_argument("--wavelet", default=None, help="wavelet_raft_small checkpoint (default: the shipped weights)")
     m.add_argument(
-        "--gru", default=None, help="wavelet_raft_small_gru (w/o HPU) checkpoint (default: the shipped weights)"
+        "--gru",
+        default=None,
+        help="wavelet_raft_small_gru (w/o HPU) checkpoint (default: its shipped weights, where they ship)",
     )
     m.add_argument("--scenes", type=int, default=TEST_SCENES, help="synthetic test scenes (default %(default)s)")
     m.add_argument("--iters", type=int, default=ITERS, help="evaluation iterations (default %(default)s)")
@@ -703,6 +718,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         given = {MODELS[0][0]: args.raft, MODELS[1][0]: args.wavelet, ABLATIONS[0][0]: args.gru}
         names = args.models or default_models() + ([ABLATIONS[0][0]] if args.gru else [])
+        unused = [name for name, path in given.items() if path and name not in names]
+        if unused:
+            print(
+                f"error: a checkpoint is given for {', '.join(unused)}, but --models {' '.join(names)} leaves it out: "
+                "add it to --models or drop its checkpoint option",
+                file=sys.stderr,
+            )
+            return 2
         ckpts = {name: given[name] for name in dict.fromkeys(names)}
         results = evaluate(ckpts, args.scenes, args.iters, None)
         if base is not None:

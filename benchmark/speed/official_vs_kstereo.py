@@ -14,10 +14,11 @@ What it does, in one process:
 5. with ``--roofline``, profiles one more forward of each fp32 model per stage (encoders, correlation,
    update, upsampling, other: seconds, GFLOP and GFLOP/s against the machine's measured 3x3-convolution
    peak; `benchmark.speed.roofline`), so that the distance to the roofline is visible stage by stage;
-6. with ``--kernels`` (implied by ``--roofline``), runs every timed forward under `torch.profiler` and
-   reports the time spent inside convolutions and matrix products: the official's median forward divided
-   by a model's median time in them is the most any rewrite of everything else could reach with these
-   kernels (the profiler adds a few microseconds per operator to the timed runs).
+6. with ``--kernels``, runs every timed forward under `torch.profiler` and reports the time spent inside
+   convolutions and matrix products (`benchmark.speed.roofline.kernel_seconds`) in each model's run of
+   median forward time: the official's median forward divided by a model's time in them is the most any
+   rewrite of everything else could reach with these kernels. The timed runs then include the
+   profiler's own cost.
 
 Peak memory is measured separately, after the timings: each model runs one forward in a fresh process of
 its own (the same script with ``--memory-child``), which reports its peak resident set (``VmHWM``, or
@@ -345,10 +346,11 @@ def _print(result: dict[str, Any]) -> None:
             f"({'within' if p['within_tolerance'] else 'OUTSIDE'} {TOLERANCE_MAX:g} / {TOLERANCE_MEAN:g})"
         )
     if any("kernels_s" in m for m in models.values()):
-        from benchmark.speed.roofline import median_kernels, render_kernels
+        from benchmark.speed.roofline import median_run, render_kernels
 
-        medians = {name: median_kernels(m["kernels_s"]) for name, m in models.items() if "kernels_s" in m}
-        print("\ntime inside the convolutions and matrix products in the timed runs (torch.profiler; medians)")
+        medians = {name: median_run(m["kernels_s"]) for name, m in models.items() if "kernels_s" in m}
+        print("\ntime inside the convolutions and matrix products in the timed runs (torch.profiler; each model's")
+        print("run of median forward time; the ceiling divides the official's median forward by its kernel time)")
         print(render_kernels(medians, (OFFICIAL, off["median_s"]) if off is not None else None))
     if "roofline" in result:
         from benchmark.speed.roofline import render
@@ -408,8 +410,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--kernels",
         action="store_true",
-        help="run every timed forward under torch.profiler: the time inside convolutions and matrix products "
-        "(implied by --roofline)",
+        help="run every timed forward under torch.profiler: the time inside convolutions and matrix products",
     )
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
@@ -418,9 +419,8 @@ def main(argv: list[str] | None = None) -> int:
         _restart_with_tuned_malloc(list(sys.argv[1:] if argv is None else argv))
     if args.clock == "cpu" and args.threads != 1:
         parser.error("--clock cpu measures one thread's CPU time: use it with --threads 1")
-    args.kernels = args.kernels or args.roofline
     if args.kernels and args.clock == "cpu":
-        parser.error("--kernels and --roofline measure wall time: use them with --clock wall")
+        parser.error("--kernels measures wall time: use it with --clock wall")
     if args.memory_child:
         print(json.dumps(memory_child(args)))
         return 0

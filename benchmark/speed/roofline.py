@@ -10,6 +10,10 @@ the outer one) and, in a separate forward under `torch.utils.flop_counter.FlopCo
 counting its floating-point operations (2 per multiply-add; convolutions and matrix products, which
 are nearly all of them; the lookups' interpolation counts as zero).
 
+`kernel_seconds` splits a forward the other way: the time inside its convolution and matrix-product
+operators (`KERNELS`, from `torch.profiler`) and the rest, which bounds what any rewrite that keeps
+those kernels can gain.
+
 The roofline is the machine's measured 3x3-convolution throughput (`conv_peak`: ``F.conv2d`` on
 ``channels_last`` float32 at the shapes the models run, best of a few runs), so that each stage's
 GFLOP/s reads as a fraction of what direct convolutions reach on this CPU.
@@ -41,7 +45,7 @@ __all__ = [
     "conv_peak",
     "kernel_seconds",
     "kstereo_stages",
-    "median_kernels",
+    "median_run",
     "official_stages",
     "profile_forward",
     "profile_kernels",
@@ -218,7 +222,11 @@ def _union_seconds(intervals: Sequence[tuple[float, float]]) -> float:
 
 
 def profile_kernels(run: Callable[[], Any]) -> tuple[dict[str, float], Any]:
-    """`kernel_seconds` of one ``run()``, and what it returned."""
+    """`kernel_seconds` of one ``run()``, and what ``run()`` returned.
+
+    Returns:
+        ``(seconds, result)``: the `kernel_seconds` dictionary and the return value of ``run()``.
+    """
     from torch.profiler import ProfilerActivity, profile
 
     with profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -230,8 +238,13 @@ def profile_kernels(run: Callable[[], Any]) -> tuple[dict[str, float], Any]:
         for group, names in KERNELS.items():
             if event.name in names:
                 spans[group].append((event.time_range.start / 1e6, event.time_range.end / 1e6))
-    out = {group: _union_seconds(v) for group, v in spans.items()}
-    out["kernels"] = min(total, _union_seconds([span for v in spans.values() for span in v]))
+    out: dict[str, float] = {}
+    earlier: list[tuple[float, float]] = []
+    for group, group_spans in spans.items():  # each group's time outside the groups before it
+        before = _union_seconds(earlier)
+        earlier += group_spans
+        out[group] = _union_seconds(earlier) - before
+    out["kernels"] = _union_seconds(earlier)
     out["total"], out["rest"] = total, total - out["kernels"]
     return out, result
 
@@ -239,12 +252,16 @@ def profile_kernels(run: Callable[[], Any]) -> tuple[dict[str, float], Any]:
 def kernel_seconds(run: Callable[[], Any]) -> dict[str, float]:
     """How much of one ``run()`` is spent inside the arithmetic operators of `KERNELS`.
 
-    One forward under `torch.profiler` (CPU activities, a few microseconds per operator): the wall time
-    of the calls to each group's operators, nested calls counted once (a matrix product inside a
-    convolution belongs to the convolution). ``kernels`` is the union of all groups; ``rest`` the time
-    outside them (element-wise arithmetic, copies, the Python between the operators). ``kernels`` bounds
+    One forward under `torch.profiler` (CPU activities): the wall time of the calls to each group's
+    operators, nested or overlapping calls counted once, and each group's time outside the groups
+    listed before it in `KERNELS` (a matrix product inside a convolution belongs to the convolution),
+    so that the groups add up to ``kernels``, the time inside any of them. ``rest`` is the time outside
+    them (element-wise arithmetic, copies, norms, the Python between the operators). ``kernels`` bounds
     what any rewrite of the rest can gain: with the same convolution and matrix kernels, the forward
     cannot take less.
+
+    Args:
+        run: the forward, a call without arguments.
 
     Returns:
         ``{"total", "kernels", "rest", <group>...}`` in seconds.
@@ -253,7 +270,7 @@ def kernel_seconds(run: Callable[[], Any]) -> dict[str, float]:
         >>> conv, x = nn.Conv2d(8, 8, 3, padding=1), torch.rand(1, 8, 32, 32)
         >>> with torch.inference_mode():
         ...     k = kernel_seconds(lambda: conv(x).relu().flatten(1) @ torch.rand(8192, 4))
-        >>> 0 < k["convolutions"] <= k["kernels"] <= k["total"], k["kernels"] + k["rest"] == k["total"]
+        >>> 0 < k["convolutions"] <= k["kernels"] <= k["total"], abs(k["kernels"] + k["rest"] - k["total"]) < 1e-9
         (True, True)
     """
     return profile_kernels(run)[0]
@@ -289,15 +306,19 @@ def render_kernels(kernels: Mapping[str, Mapping[str, float]], reference: tuple[
     return "\n".join(lines)
 
 
-def median_kernels(runs: Sequence[Mapping[str, float]]) -> dict[str, float]:
-    """The per-key median of several `kernel_seconds` results (e.g. one per timed run).
+def median_run(runs: Sequence[Mapping[str, float]]) -> dict[str, float]:
+    """The run of several `kernel_seconds` results whose forward (``total``) is the median one.
+
+    A whole run rather than per-column medians, so that its columns add up; with an even number of runs,
+    the lower of the two middle ones.
 
     Examples:
         >>> runs = [{"total": 3.0, "kernels": 2.0}, {"total": 5.0, "kernels": 4.0}, {"total": 4.0, "kernels": 1.0}]
-        >>> median_kernels(runs)
-        {'total': 4.0, 'kernels': 2.0}
+        >>> median_run(runs)
+        {'total': 4.0, 'kernels': 1.0}
     """
-    return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    ordered = sorted(runs, key=lambda r: r["total"])
+    return dict(ordered[(len(ordered) - 1) // 2])
 
 
 def _time(fn: Callable[[], Any]) -> float:

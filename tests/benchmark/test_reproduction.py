@@ -8,6 +8,7 @@ import pytest
 
 from benchmark.reproduction import (
     ablation_rows,
+    default_models,
     goals,
     iterations_to_reach,
     main,
@@ -173,6 +174,26 @@ def test_page_with_the_ablation_has_its_column_and_section():
     assert "| motorcycle | 8 | 3.000 / 6.000 | 1.000 / 2.000 | 2.000 / 4.000 | **no** | **no** |" in worse
     without = render_page(_page_results(both))
     assert "was not trained" in without and "w/o HPU EPE" not in without
+    assert "`wavelet_raft_small_gru` (shipped weights: trained)" in page
+    from_run = _page_results({**both, "wavelet_raft_small_gru": 2.5})
+    from_run["models"]["wavelet_raft_small_gru"]["checkpoint"] = "runs/gru/checkpoints/step_00001200/model.safetensors"
+    assert "weights trained, from the checkpoint `model.safetensors`" in render_page(from_run)
+
+
+def test_measure_refuses_a_checkpoint_for_a_model_it_leaves_out(tmp_path, capsys):
+    args = ["measure", "--out", str(tmp_path), "--models", "raft_stereo_small", "--gru", "gru.safetensors"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "a checkpoint is given for wavelet_raft_small_gru, but --models raft_stereo_small leaves it out" in err
+    assert not (tmp_path / "results.json").exists()
+
+
+def test_default_models_are_both_and_the_shipped_ablations():
+    from kstereo.models import list_pretrained
+
+    shipped = "wavelet_raft_small_gru" in list_pretrained()
+    ablation = ["wavelet_raft_small_gru"] if shipped else []
+    assert default_models() == ["raft_stereo_small", "wavelet_raft_small", *ablation]
 
 
 def test_ablation_rows_check_the_paper_order():

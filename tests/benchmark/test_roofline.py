@@ -87,7 +87,7 @@ def test_kernel_seconds_separates_the_kernels_from_the_rest():
         k = kernel_seconds(run)
     assert set(k) == {*roofline.KERNELS, "kernels", "rest", "total"}
     assert k["convolutions"] > 0 and k["matrix products"] > 0
-    assert k["kernels"] == pytest.approx(k["convolutions"] + k["matrix products"])  # nothing nested here
+    assert k["kernels"] == pytest.approx(k["convolutions"] + k["matrix products"])
     assert k["rest"] >= 0.05 and k["kernels"] + k["rest"] == pytest.approx(k["total"])
 
 
@@ -107,3 +107,37 @@ def test_render_kernels_ceiling_against_a_reference_and_alone():
     assert against[0].endswith("| official / time in them (the ceiling) |")
     assert against[2] == "| m | 10.00 | 7.00 | 1.00 | 2.00 (20 %) | 1.50x |"
     assert roofline.render_kernels(k).splitlines()[2].endswith("| 1.25x |")
+
+
+def test_a_matrix_product_inside_a_convolution_counts_once(monkeypatch):
+    # torch.profiler events stand-ins: a convolution [0, 4] s with an mm [1, 2] s inside it, an mm [5, 6] s
+    class Event:
+        def __init__(self, name, start, end):
+            self.name, self.time_range = name, type("R", (), {"start": start * 1e6, "end": end * 1e6})()
+
+    class FakeProfile:
+        def __init__(self, **kwargs):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def events(self):
+            return [Event("aten::convolution", 0, 4), Event("aten::mm", 1, 2), Event("aten::mm", 5, 6)]
+
+    import torch.profiler
+
+    monkeypatch.setattr(torch.profiler, "profile", FakeProfile)
+    k, result = roofline.profile_kernels(lambda: "out")
+    assert result == "out"
+    assert k["convolutions"] == pytest.approx(4.0) and k["matrix products"] == pytest.approx(1.0)
+    assert k["kernels"] == pytest.approx(5.0)
+
+
+def test_median_run_keeps_one_whole_run():
+    runs = [{"total": 9.0, "rest": 1.0}, {"total": 7.0, "rest": 3.0}, {"total": 8.0, "rest": 2.0}, {"total": 1.0}]
+    assert roofline.median_run(runs) == {"total": 7.0, "rest": 3.0}  # the lower middle of four
+    assert roofline.median_run(runs[:3]) == {"total": 8.0, "rest": 2.0}

@@ -25,11 +25,41 @@ def test_official_vs_kstereo_kernels_in_every_timed_run(tmp_path, capsys):
     args = ["--height", "64", "--width", "96", "--iters", "1", "--wavelet-iters", "0", "--runs", "2", "--warmup", "0"]
     assert official_vs_kstereo.main([*args, "--threads", "1", "--no-memory", "--kernels", "--json", str(out)]) == 0
     (model,) = json.loads(out.read_text())["models"].values()
-    assert [k["total"] for k in model["kernels_s"]] == pytest.approx(model["times_s"], abs=1e-3)
-    assert all(0 < k["convolutions"] <= k["kernels"] <= k["total"] for k in model["kernels_s"])
+    assert len(model["kernels_s"]) == len(model["times_s"]) == 2  # one profile per timed run
+    for k in model["kernels_s"]:
+        assert 0 < k["convolutions"] <= k["kernels"] <= k["total"]
+        assert k["kernels"] == pytest.approx(k["convolutions"] + k["matrix products"])
     printed = capsys.readouterr().out
     assert "time inside the convolutions and matrix products in the timed runs" in printed
     assert "| kstereo RAFT-Stereo |" in printed and "| its forward / time in them (the ceiling) |" in printed
+
+
+def test_official_vs_kstereo_ceiling_against_the_official(capsys):
+    def run(total, conv):
+        return {"total": total, "kernels": conv, "rest": total - conv, "convolutions": conv, "matrix products": 0.0}
+
+    official, ours = official_vs_kstereo.OFFICIAL, official_vs_kstereo.OURS
+    result = {
+        "input": [8, 8],
+        "iters": 1,
+        "wavelet_iters": 0,
+        "threads": 1,
+        "clock": "wall",
+        "runs": 3,
+        "torch": "2",
+        "allocator": "default",
+        "load_average_start_end": [0.0, 0.0],
+        "parity": {"max_abs_px": 0.0, "mean_abs_px": 0.0, "within_tolerance": True},
+        "models": {
+            official: {"median_s": 12.0, "best_s": 11.0, "kernels_s": [run(12, 10), run(11, 9), run(13, 9.5)]},
+            ours: {"median_s": 10.0, "best_s": 9.0, "kernels_s": [run(10, 8), run(9, 8.5), run(11, 7)]},
+        },
+    }
+    official_vs_kstereo._print(result)
+    printed = capsys.readouterr().out
+    # each model's run of median forward; the ceiling: official median 12 s / ours 8 s in the kernels
+    assert "| kstereo RAFT-Stereo | 10.00 | 8.00 | 0.00 | 2.00 (20 %) | 1.50x |" in printed
+    assert "| official RAFT-Stereo | 12.00 | 10.00 | 0.00 | 2.00 (17 %) | 1.20x |" in printed
 
 
 def test_official_vs_kstereo_errors(tmp_path, capsys):
@@ -39,7 +69,7 @@ def test_official_vs_kstereo_errors(tmp_path, capsys):
         official_vs_kstereo.main(["--threads", "2", "--clock", "cpu"])
     with pytest.raises(SystemExit):
         official_vs_kstereo.main(["--threads", "1", "--clock", "cpu", "--kernels"])
-    assert "--kernels and --roofline measure wall time: use them with --clock wall" in capsys.readouterr().err
+    assert "--kernels measures wall time: use it with --clock wall" in capsys.readouterr().err
 
 
 def test_load_images_size_and_range():
@@ -85,13 +115,14 @@ def test_bench_wavelets_compile_rows():
     assert report.count("kstereo, torch.compile") == 2  # forward and inverse
 
 
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="the probe compares oneDNN's layouts")
 def test_layout_probe_layouts_agree_and_the_table_prints(monkeypatch, capsys):
     from benchmark.speed import layout_probe
 
     runs = layout_probe.layout_runners(20, 12, 9, 7, seed=1)
     with torch.inference_mode():
         outs = {k: layout_probe.dense(f()) for k, f in runs.items()}
-    assert outs["blocked (nChw16c)"].shape == (1, 12, 9, 7)
+    assert outs["oneDNN layout"].shape == (1, 12, 9, 7)
     for out in outs.values():
         torch.testing.assert_close(out, outs["nchw"], rtol=1e-4, atol=1e-5)
     assert runs["channels_last"]().is_contiguous(memory_format=torch.channels_last)
