@@ -87,6 +87,7 @@ nav:
           - ETH3D: api/data_loaders_eth3d.md
           - Middlebury: api/data_loaders_middlebury.md
           - Motorcycle: api/data_loaders_motorcycle.md
+          - Aloe: api/data_loaders_aloe.md
           - Fake layouts: api/data_loaders_fake_layouts.md
       - Benchmark:
           - Overview: api/benchmark.md

@@ -9,7 +9,8 @@ scenes) or sparse (KITTI, ETH3D, Middlebury), which picks the training augmentat
 - [`data_loaders.formats`][data_loaders.formats]: PFM, KITTI PNG, ``calib.txt``, occlusion masks, images.
 - [`data_loaders.synthetic`][data_loaders.synthetic]: procedural scenes with exact ground truth.
 - One module per dataset: [`sceneflow`][data_loaders.sceneflow], [`kitti`][data_loaders.kitti],
-  [`eth3d`][data_loaders.eth3d], [`middlebury`][data_loaders.middlebury], [`motorcycle`][data_loaders.motorcycle].
+  [`eth3d`][data_loaders.eth3d], [`middlebury`][data_loaders.middlebury], [`motorcycle`][data_loaders.motorcycle]
+  (the embedded evaluation pair), [`aloe`][data_loaders.aloe] (the embedded validation pair).
 - [`data_loaders.fake_layouts`][data_loaders.fake_layouts]: small fake datasets in the official layouts.
 - [`data_loaders.registry`][data_loaders.registry]: [`get_dataset`][data_loaders.registry.get_dataset] /
     [`list_datasets`][data_loaders.registry.list_datasets].
@@ -27,6 +28,7 @@ Examples:
 from __future__ import annotations
 
 from data_loaders._base import META_KEYS, StereoDataset
+from data_loaders.aloe import AloeDataset, load_aloe
 from data_loaders.batching import make_dataloader, seed_worker
 from data_loaders.eth3d import ETH3DDataset
 from data_loaders.fake_layouts import FAKE_LAYOUT_KINDS, FakeLayout, write_fake_layout
@@ -57,6 +59,7 @@ __all__ = [
     "FAKE_LAYOUT_KINDS",
     "META_KEYS",
     "MOTORCYCLE_CALIB",
+    "AloeDataset",
     "ETH3DDataset",
     "FakeLayout",
     "FormatError",
@@ -72,6 +75,7 @@ __all__ = [
     "SyntheticStereoDataset",
     "get_dataset",
     "list_datasets",
+    "load_aloe",
     "load_motorcycle",
     "make_dataloader",
     "make_scene",

@@ -3,7 +3,7 @@
 The names are what the command line and the configs use (``--dataset kitti2015 --root PATH``).
 Names are case-insensitive (``middlebury_h``, the benchmark protocol's spelling, is ``middlebury_H``).
 Split names are canonical (``"train"``, ``"test"``, ...); ``"training"`` / ``"testing"`` are
-accepted as aliases everywhere. ``motorcycle`` and ``synthetic`` need no root.
+accepted as aliases everywhere. ``motorcycle``, ``aloe`` and ``synthetic`` need no root.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
+from data_loaders.aloe import AloeDataset
 from data_loaders.eth3d import ETH3DDataset
 from data_loaders.formats import PathLike
 from data_loaders.kitti import Kitti2012Dataset, Kitti2015Dataset
@@ -71,6 +72,10 @@ def _middeval3(resolution: str | None) -> Callable[..., Dataset[StereoSample]]:
 
 def _motorcycle(root: PathLike | None, split: str, **kw: Any) -> Dataset[StereoSample]:
     return MotorcycleDataset(**kw)
+
+
+def _aloe(root: PathLike | None, split: str, **kw: Any) -> Dataset[StereoSample]:
+    return AloeDataset(**kw)
 
 
 def _synthetic(
@@ -165,6 +170,16 @@ _register(
 )
 _register(
     DatasetEntry(
+        "aloe",
+        _aloe,
+        AloeDataset,
+        ("train",),
+        False,
+        "the Middlebury 2006 Aloe pair embedded in data_loaders, the validation pair (scale 0.5 by default, 1.0, 1/3)",
+    )
+)
+_register(
+    DatasetEntry(
         "synthetic",
         _synthetic,
         SyntheticStereoDataset,
@@ -190,7 +205,7 @@ def list_datasets() -> list[str]:
 
     Examples:
         >>> list_datasets()[:4]
-        ['driving', 'eth3d', 'kitti2012', 'kitti2015']
+        ['aloe', 'driving', 'eth3d', 'kitti2012']
     """
     return sorted(_ENTRIES)
 
@@ -230,12 +245,13 @@ def get_dataset(name: str, root: PathLike | None = None, split: str = "train", *
         name: one of [`list_datasets`][data_loaders.registry.list_datasets], in any case: ``sceneflow``, ``things``,
             ``monkaa``, ``driving``, ``kitti2012``, ``kitti2015``, ``eth3d``, ``middlebury_F``, ``middlebury_H``,
             ``middlebury_Q`` (also ``middlebury_f/h/q``), ``middlebury`` (MiddEval3, resolution from a
-            split such as ``"trainingH"``), ``middlebury2014``, ``motorcycle``, ``synthetic``.
-        root: the dataset folder (not needed for ``motorcycle`` and ``synthetic``; for ``synthetic`` it may
+            split such as ``"trainingH"``), ``middlebury2014``, ``motorcycle``, ``aloe``, ``synthetic``.
+        root: the dataset folder (not needed for ``motorcycle``, ``aloe`` and ``synthetic``; for ``synthetic`` it may
             hold scene options, ``"world=v2,max_disparity=48"``, parsed by
             [`parse_scene_options`][data_loaders.synthetic.parse_scene_options]).
         split: the split (``"train"``, ``"test"``, ...; see each dataset class).
-        **kwargs: further arguments of the dataset class (``pass_name=``, ``transform=``, ...;
+        **kwargs: further arguments of the dataset class (``pass_name=``, ``transform=``, ...; for ``aloe``:
+            ``scale`` (0.5, 1.0 or 1/3);
             for ``synthetic``: ``num_samples`` (1000), ``height`` (256), ``width`` (512), ``seed``
             and the [`make_scene`][data_loaders.synthetic.make_scene] options, ``max_disparity`` 64 by default).
 

@@ -49,10 +49,11 @@ Examples:
     >>> q.name, q.max_disparity, q.pad_multiple
     ('kitti2015+max192+pad16', 192.0, 16)
     >>> sorted(list_protocols())[:3]
-    ['eth3d', 'kitti2012', 'kitti2015']
+    ['aloe', 'eth3d', 'kitti2012']
 """
 
 from benchmark.protocols.definitions import (
+    aloe,
     eth3d,
     generic,
     get_protocol,
@@ -72,6 +73,7 @@ __all__ = [
     "REGIONS",
     "Protocol",
     "ProtocolEvaluator",
+    "aloe",
     "eth3d",
     "generic",
     "get_protocol",

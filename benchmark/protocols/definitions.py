@@ -1,6 +1,6 @@
 """The built-in protocols, one factory per benchmark, and the lookup by name (`get_protocol`).
 
-Each factory (`kitti2015`, `kitti2012`, `eth3d`, `middlebury`, `sceneflow`, `motorcycle`, `generic`)
+Each factory (`kitti2015`, `kitti2012`, `eth3d`, `middlebury`, `sceneflow`, `motorcycle`, `aloe`, `generic`)
 documents the benchmark's rules and where they differ from RAFT-Stereo's and IGEV-Stereo's
 ``evaluate_stereo.py``. `get_protocol` finds a protocol by name, applies its ``+`` options
 (`benchmark.protocols.PROTOCOL_OPTIONS`) and falls back to `generic` for any other registered dataset.
@@ -13,6 +13,7 @@ from collections.abc import Callable
 from benchmark.protocols.protocol import Protocol
 
 __all__ = [
+    "aloe",
     "eth3d",
     "generic",
     "get_protocol",
@@ -246,6 +247,40 @@ def motorcycle() -> Protocol:
     )
 
 
+def aloe() -> Protocol:
+    """The embedded Middlebury 2006 "Aloe" pair at half size (641x555): the validation pair.
+
+    Settings may be chosen on Aloe; Motorcycle (`motorcycle`) stays the evaluation pair, out of every
+    tuning loop. Scored like `motorcycle`: every pixel with known ground truth counts (a reduced pixel
+    is unknown where its block is not wholly known or spans a depth edge; see ``data_loaders.aloe``);
+    there is no occlusion mask, so ``noc`` equals ``all``. Reports EPE, bad-1/2/3, RMSE, A50-A99 and
+    EPE_high/EPE_low. Neither reference script evaluates this pair. The half-size disparities reach
+    105.5 px (4 % of the known pixels lie beyond 64), which SGBM's default 64 disparities do not cover:
+    ``--sgbm num_disparities=112`` does.
+
+    Examples:
+        >>> p = aloe()
+        >>> p.dataset, p.split, p.main_threshold, p.regions
+        ('aloe', 'train', 2.0, ('all', 'high', 'low'))
+    """
+    return Protocol(
+        name="aloe",
+        dataset="aloe",
+        split="train",
+        thresholds=(1.0, 2.0, 3.0),
+        main_threshold=2.0,
+        regions=("all", "high", "low"),
+        headline=(
+            ("all", "epe", "pooled"),
+            ("all", "bad1", "pooled"),
+            ("all", "bad2", "pooled"),
+            ("all", "bad3", "pooled"),
+            ("high", "epe", "pooled"),
+            ("low", "epe", "pooled"),
+        ),
+    )
+
+
 def generic(dataset: str, split: str = "train") -> Protocol:
     """Any other ``data_loaders`` dataset (``middlebury2014``, ``things``, ``synthetic``, ...): no benchmark rules.
 
@@ -293,6 +328,7 @@ _PROTOCOLS: dict[str, Callable[[], Protocol]] = {
     "middlebury_q": lambda: middlebury("Q"),
     "sceneflow": sceneflow,
     "motorcycle": motorcycle,
+    "aloe": aloe,
 }
 
 

@@ -172,6 +172,7 @@ class TestRegistry:
             "middlebury_q",
             "sceneflow",
             "motorcycle",
+            "aloe",
         ]
         assert get_protocol("KITTI2015").name == "kitti2015"
         assert get_protocol("middlebury").name == "middlebury_h"

@@ -35,6 +35,7 @@ NAMES = [
     "middlebury_Q",
     "middlebury2014",
     "motorcycle",
+    "aloe",
     "synthetic",
 ]
 
@@ -111,7 +112,7 @@ def test_mixed_datasets_collate(fake_layout) -> None:
 @pytest.mark.parametrize(
     ("call", "error", "message"),
     [
-        (lambda: get_dataset("kitti"), ValueError, "unknown dataset 'kitti'; available datasets: driving, eth3d"),
+        (lambda: get_dataset("kitti"), ValueError, "unknown dataset 'kitti'; available datasets: aloe, driving, eth3d"),
         (lambda: get_dataset("kitti2015"), ValueError, "dataset 'kitti2015' needs root="),
         (
             lambda: get_dataset("monkaa", "x", split="test"),
@@ -153,7 +154,9 @@ def test_names_are_case_insensitive(fake_layout) -> None:
     assert canonical_name("middlebury") == "middlebury"
     assert canonical_name("Middlebury2014") == "middlebury2014"
     assert len({name.casefold() for name in list_datasets()}) == len(list_datasets())  # no two differ by case only
-    with pytest.raises(ValueError, match=re.escape("unknown dataset 'middlebury_x'; available datasets: driving")):
+    with pytest.raises(
+        ValueError, match=re.escape("unknown dataset 'middlebury_x'; available datasets: aloe, driving")
+    ):
         get_dataset("middlebury_x", root)
 
 

@@ -6,6 +6,7 @@ import pytest
 
 from data_loaders import (
     FAKE_LAYOUT_KINDS,
+    AloeDataset,
     ETH3DDataset,
     Kitti2012Dataset,
     Kitti2015Dataset,
@@ -27,6 +28,7 @@ SPARSE = {
     MiddEval3Dataset: False,
     Middlebury2014Dataset: False,
     MotorcycleDataset: False,
+    AloeDataset: False,
 }
 
 
@@ -43,7 +45,7 @@ def test_dataset_classes_state_their_density(cls: type, dense: bool) -> None:
 
 
 def _open(name: str, fake_layout):
-    if name == "motorcycle":
+    if name in ("motorcycle", "aloe"):
         return get_dataset(name)
     if name == "synthetic":
         return get_dataset(name, num_samples=1, height=24, width=40, max_disparity=6)
