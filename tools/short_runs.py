@@ -55,6 +55,11 @@ class Variant:
         scene_options: `data_loaders.synthetic.make_scene` options of the training scenes.
         augmentation: `kstereo.augmentation.presets.sceneflow` options of the training transform.
         seed: the run's seed (initialization and data order).
+        data: ``kstereo train --data`` entries (``synthetic:world=v2@1``, ...) built as the CLI builds them
+            (`benchmark.training_data.build_training_data`); empty: ``scene_options`` and
+            ``augmentation`` describe the one synthetic set.
+        init: start from the model's shipped weights (fine-tuning) instead of a random initialization.
+        train_options: recipe fields to change (``lr``, ...).
     """
 
     name: str
@@ -64,6 +69,9 @@ class Variant:
     scene_options: Mapping[str, Any] = field(default_factory=dict)
     augmentation: Mapping[str, Any] = field(default_factory=dict)
     seed: int = 0
+    data: tuple[str, ...] = ()
+    init: bool = False
+    train_options: Mapping[str, Any] = field(default_factory=dict)
 
 
 #: The short recipe: the ``small`` recipe's fields that differ.
@@ -74,6 +82,33 @@ MAX_DISPARITY = 68.0
 TEST_SCENES = 50
 
 _R, _W = "raft_stereo_small", "wavelet_raft_small"
+#: The transfer study's training sets: the shipped models' world, the realistic world, both, and the
+#: realistic world with identical cameras (its geometry and textures without exposure, gamma, noise,
+#: blur, JPEG and specular spots), each at the short runs' disparity range.
+_V1 = f"synthetic:max_disparity={MAX_DISPARITY:g}@1"
+_V2 = f"synthetic:world=v2,max_disparity={MAX_DISPARITY:g}@1"
+_V2_GEOMETRY = (
+    f"synthetic:world=v2,max_disparity={MAX_DISPARITY:g},exposure=1,gamma=1,noise_std=0,blur_sigma=0,"
+    "jpeg_prob=0,num_highlights=0@1"
+)
+_FINETUNE = {"lr": 2e-4}
+
+
+def _transfer(name: str, description: str, data: tuple[str, ...]) -> tuple[Variant, ...]:
+    return tuple(
+        Variant(
+            f"{name}_seed{seed}",
+            f"{description}, seed {seed}",
+            _W,
+            data=data,
+            init=True,
+            train_options=_FINETUNE,
+            seed=seed,
+        )
+        for seed in (0, 1, 2)
+    )
+
+
 _PHOTO, _JITTER, _CBAM = {"image_texture_prob": 1.0}, {"asymmetric_p": 0.6}, {"lsa_form": "cbam"}
 #: The studies and their variants; the first variant of each is the reference.
 STUDIES: dict[str, tuple[Variant, ...]] = {
@@ -96,6 +131,12 @@ STUDIES: dict[str, tuple[Variant, ...]] = {
         Variant("paper_seed1", "appendix form, seed 1", _W, seed=1),
         Variant("cbam_seed1", "CBAM form, seed 1", _W, _CBAM, seed=1),
     ),
+    "transfer": (
+        _transfer("v1", "shipped weights + short run on the default world", (_V1,))
+        + _transfer("v2", "shipped weights + short run on world v2", (_V2,))
+        + _transfer("mix", "shipped weights + short run on v1 and v2, half each", (_V1, _V2))
+        + _transfer("v2_geometry", "shipped weights + short run on v2 with identical cameras", (_V2_GEOMETRY,))
+    ),
 }
 
 
@@ -116,25 +157,39 @@ def train_variant(variant: Variant, out_dir: str | Path, steps: int | None = Non
     Returns:
         The run's last checkpoint.
     """
-    from benchmark.training_data import SYNTHETIC_SCENES
+    from benchmark.training_data import SYNTHETIC_SCENES, build_training_data
     from data_loaders.synthetic import SyntheticStereoDataset
     from kstereo.augmentation import presets
+    from kstereo.models import weights_path
     from kstereo.training import Trainer
     from kstereo.training.recipes import get_recipe
 
-    values = {**SHORT, **({"steps": steps} if steps else {})}
+    values = {**SHORT, **variant.train_options, **({"steps": steps} if steps else {})}
+    if variant.data:
+        values["data"] = variant.data
+    if variant.init:
+        values["init_weights"] = str(weights_path(variant.model))
     config = get_recipe("small").config(
         model=variant.model, model_options=dict(variant.model_options), seed=variant.seed, **values
     )
-    h, w = config.crop_size
-    scene_options = {"max_disparity": MAX_DISPARITY, **variant.scene_options}
-    scenes = SyntheticStereoDataset(SYNTHETIC_SCENES, h + 16, w + 16, seed=variant.seed, **scene_options)
-    transform = presets.sceneflow(config.crop_size, **variant.augmentation)
+    if variant.data:
+        datasets, weights, transforms = build_training_data(config)
+    else:
+        h, w = config.crop_size
+        scene_options = {"max_disparity": MAX_DISPARITY, **variant.scene_options}
+        datasets = [SyntheticStereoDataset(SYNTHETIC_SCENES, h + 16, w + 16, seed=variant.seed, **scene_options)]
+        weights, transforms = [1.0], [presets.sceneflow(config.crop_size, **variant.augmentation)]
     out = Path(out_dir)
     resume = (out / "config.json").is_file()
     torch.manual_seed(variant.seed)
     result = Trainer(
-        None if resume else config, out, datasets=[scenes], transforms=[transform], resume=resume, progress=progress
+        None if resume else config,
+        out,
+        datasets=datasets,
+        weights=weights,
+        transforms=transforms,
+        resume=resume,
+        progress=progress,
     ).fit()
     if result.stopped_by is not None or result.checkpoint is None:
         raise RuntimeError(
@@ -143,24 +198,48 @@ def train_variant(variant: Variant, out_dir: str | Path, steps: int | None = Non
     return result.checkpoint
 
 
-def evaluate_run(checkpoint: str | Path, iters: int, num_scenes: int = TEST_SCENES) -> dict[str, Any]:
+#: Scenes of the realistic world's test split the transfer study adds (the size of the default test split).
+V2_TEST_SCENES = 30
+#: The scale of the Aloe validation pair in the transfer study: Middlebury's third size (427x370), whose
+#: disparities (up to 71 px) lie in the training range, as Motorcycle's quarter size does.
+ALOE_SCALE = 1 / 3
+
+
+def evaluate_run(
+    checkpoint: str | Path, iters: int, num_scenes: int = TEST_SCENES, transfer: bool = False
+) -> dict[str, Any]:
     """EPE, bad-2 and the frequency-region EPEs of a checkpoint on Motorcycle and the synthetic test split.
 
-    ``checkpoint`` is a training checkpoint folder (``step_*``) or a weights file.
+    ``checkpoint`` is a training checkpoint folder (``step_*``) or a weights file. With ``transfer``, also
+    on the realistic world's test split (`V2_TEST_SCENES` scenes) and on the Aloe pair (`ALOE_SCALE`),
+    the real pair the transfer study decides on (Motorcycle is only reported).
     """
     from benchmark.methods import ModelMethod
     from benchmark.protocols import generic, get_protocol
     from benchmark.reproduction import synthetic_test_set
     from benchmark.runner import run_benchmark
     from data_loaders import get_dataset
+    from data_loaders.aloe import AloeDataset
+    from data_loaders.synthetic import SyntheticStereoDataset
     from kstereo.models import load_model
 
     path = Path(checkpoint)
     model = load_model(str(path / "model.safetensors" if path.is_dir() else path)).eval()
-    sets = {
-        "motorcycle": (get_dataset("motorcycle"), get_protocol("motorcycle")),
-        "synthetic": (synthetic_test_set(num_scenes), generic("synthetic", "test").with_regions("high", "low")),
-    }
+    synthetic = generic("synthetic", "test").with_regions("high", "low")
+    test = synthetic_test_set(num_scenes)
+    sets = {"motorcycle": (get_dataset("motorcycle"), get_protocol("motorcycle")), "synthetic": (test, synthetic)}
+    if transfer:
+        v2 = SyntheticStereoDataset(
+            V2_TEST_SCENES,
+            test.height,
+            test.width,
+            seed=test.seed,
+            split="test",
+            world="v2",
+            max_disparity=test.scene_kwargs.get("max_disparity", MAX_DISPARITY),
+        )
+        sets["synthetic_v2"] = (v2, synthetic)
+        sets["aloe"] = (AloeDataset(scale=ALOE_SCALE), get_protocol("aloe"))
     out: dict[str, Any] = {}
     for key, (dataset, protocol) in sets.items():
         method = ModelMethod(model, model.model_name, "short run", iters)
@@ -200,6 +279,9 @@ def render_tables(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str
         rows = results.get(study)
         if not rows:
             continue
+        if study == "transfer":
+            lines += render_transfer(rows)
+            continue
         steps = sorted({r["steps"] for r in rows.values()})
         lines += [
             f"### Study `{study}` ({', '.join(map(str, steps))} steps)",
@@ -221,6 +303,45 @@ def render_tables(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str
     return "\n".join(lines)
 
 
+#: The transfer study's columns: (result key, label); Aloe first, the pair it decides on.
+TRANSFER_SETS = (("aloe", "Aloe"), ("synthetic", "v1 test"), ("synthetic_v2", "v2 test"), ("motorcycle", "Moto"))
+
+
+def render_transfer(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The transfer study's tables: per variant the mean and spread (max - min) over its seeds, then every run.
+
+    A variant is a run name without its ``_seed<N>`` suffix; ``shipped`` (the starting weights, no
+    steps) is its own row. Columns: EPE and bad-2 on each of `TRANSFER_SETS`.
+
+    Examples:
+        >>> m = {"epe": 2.0, "bad2": 20.0, "epe_high": 6.0, "epe_low": 1.9}
+        >>> r = {"steps": 150, "loss": 9.0, "seconds": 60.0, **{k: m for k, _ in TRANSFER_SETS}}
+        >>> n = {**r, "aloe": {**m, "epe": 3.0}}
+        >>> print(render_transfer({"v2_seed0": r, "v2_seed1": n})[4][:51])
+        | v2 | 2 | 2.50 ± 1.00 | 20.0 ± 0.0 | 2.00 ± 0.00 |
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for name, row in rows.items():
+        groups.setdefault(name.split("_seed")[0], []).append(row)
+    header = "| variant | runs | " + " | ".join(f"{label} EPE | {label} bad-2 %" for _, label in TRANSFER_SETS) + " |"
+    rule = "|---|---|" + "---|---|" * len(TRANSFER_SETS)
+    steps = sorted({r["steps"] for r in rows.values() if r.get("steps")})
+    lines = [f"### Study `transfer` ({', '.join(map(str, steps))} steps; mean ± spread over seeds)", "", header, rule]
+    for group, members in groups.items():
+        cells = [group, str(len(members))]
+        for key, _ in TRANSFER_SETS:
+            for metric, digits in (("epe", 2), ("bad2", 1)):
+                values = [m[key][metric] for m in members]
+                mean, spread = sum(values) / len(values), max(values) - min(values)
+                cells.append(f"{mean:.{digits}f} ± {spread:.{digits}f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "| run | " + header[len("| variant | runs | ") :], "|---|" + "---|---|" * len(TRANSFER_SETS)]
+    for name in sorted(rows):
+        cells = [name] + [f"{rows[name][k][m]:.{d}f}" for k, _ in TRANSFER_SETS for m, d in (("epe", 2), ("bad2", 1))]
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def _collect(out: Path) -> dict[str, dict[str, Any]]:
     results: dict[str, dict[str, Any]] = {}
     for study in STUDIES:
@@ -238,6 +359,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     train.add_argument("--out", required=True, help="output folder")
     train.add_argument("--steps", type=int, default=None, help=f"steps per run (default {SHORT['steps']})")
     train.add_argument("--progress", action="store_true", help="show a progress bar")
+    base = sub.add_parser("shipped", help="evaluate the shipped weights a fine-tuning study starts from")
+    base.add_argument("--study", required=True, choices=[n for n, vs in STUDIES.items() if any(v.init for v in vs)])
+    base.add_argument("--out", required=True, help="output folder")
     table = sub.add_parser("table", help="print the tables of the studies found under --out")
     table.add_argument("--out", required=True)
     args = parser.parse_args(argv)
@@ -248,6 +372,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"no study results under {out}", file=sys.stderr)
             return 2
         print(render_tables(results))
+        return 0
+    if args.command == "shipped":
+        from kstereo.io import atomic_write_text
+        from kstereo.models import weights_path
+
+        model = STUDIES[args.study][0].model
+        metrics = evaluate_run(weights_path(model), iters=8, transfer=args.study == "transfer")
+        record = {"description": f"{model}, the shipped weights (no steps)", "steps": 0, **metrics}
+        atomic_write_text(out / args.study / "shipped.json", json.dumps(record, indent=1))
+        print(f"shipped: {json.dumps(metrics)}")
         return 0
     if args.steps is not None and args.steps < 1:
         print(f"--steps must be at least 1, got {args.steps}", file=sys.stderr)
@@ -269,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         checkpoint = train_variant(variant, run_dir, args.steps, args.progress)
         trained = time.perf_counter() - start
         config = json.loads((run_dir / "config.json").read_text())
-        metrics = evaluate_run(checkpoint, iters=config["train_iters"])
+        metrics = evaluate_run(checkpoint, iters=config["train_iters"], transfer=args.study == "transfer")
         record = {
             "description": variant.description,
             "variant": {k: v for k, v in variant.__dict__.items() if k not in ("name", "description")},

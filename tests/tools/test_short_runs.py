@@ -18,7 +18,7 @@ def test_studies_differ_from_their_reference_in_one_thing(short_runs):
         for v in variants[1:]:
             changed = [
                 k
-                for k in ("model", "model_options", "scene_options", "augmentation", "seed")
+                for k in ("model", "model_options", "scene_options", "augmentation", "seed", "data", "init")
                 if getattr(v, k) != getattr(ref, k)
             ]
             assert 1 <= len(changed) <= 2, (study, v.name, changed)
@@ -56,8 +56,33 @@ def test_one_training_step_writes_a_checkpoint(short_runs, tmp_path):
     assert (config["steps"], config["crop_size"], config["model"]) == (1, [96, 192], "raft_stereo_small")
 
 
+def test_fine_tuning_variant_starts_from_the_shipped_weights_on_its_data(short_runs, tmp_path):
+    variant = short_runs._variant("transfer", "mix_seed1")
+    checkpoint = short_runs.train_variant(variant, tmp_path / "run", steps=1)
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert checkpoint.name == "step_00000001"
+    assert config["data"] == list(variant.data), config["data"]
+    assert len(config["data"]) == 2, "mix trains on the default world and on v2"
+    assert config["init_weights"].endswith("wavelet_raft_small.safetensors"), config["init_weights"]
+    assert (config["lr"], config["seed"]) == (2e-4, 1)
+
+
+def test_transfer_table_means_and_spreads(short_runs):
+    def result(aloe_bad2):
+        m = {"epe": 2.0, "bad2": 20.0, "epe_high": 6.0, "epe_low": 1.9}
+        return {"steps": 150, **{k: m for k, _ in short_runs.TRANSFER_SETS}, "aloe": {**m, "bad2": aloe_bad2}}
+
+    rows = {"v1_seed0": result(10.0), "v1_seed1": result(14.0), "v1_seed2": result(12.0), "shipped": result(30.0)}
+    lines = short_runs.render_tables({"transfer": rows}).splitlines()
+    v1 = next(line for line in lines if line.startswith("| v1 |"))
+    assert v1.split(" | ")[1:4] == ["3", "2.00 ± 0.00", "12.0 ± 4.0"], v1  # 3 runs, mean 12 and spread 4
+    shipped = next(line for line in lines if line.startswith("| shipped |"))
+    assert shipped.split(" | ")[1:4] == ["1", "2.00 ± 0.00", "30.0 ± 0.0"], shipped
+    assert sum(line.startswith("| v1_seed") for line in lines) == 3, "every run has its own row"
+
+
 def test_unknown_study(short_runs):
-    with pytest.raises(ValueError, match="unknown study 'x'; expected one of generator, lsa"):
+    with pytest.raises(ValueError, match="unknown study 'x'; expected one of generator, lsa, transfer"):
         short_runs._variant("x", "default")
 
 
