@@ -380,7 +380,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         model = STUDIES[args.study][0].model
         metrics = evaluate_run(weights_path(model), iters=8, transfer=args.study == "transfer")
         record = {"description": f"{model}, the shipped weights (no steps)", "steps": 0, **metrics}
-        atomic_write_text(out / args.study / "shipped.json", json.dumps(record, indent=1))
+        atomic_write_text(out / args.study / "shipped.json", json.dumps(record, indent=1), make_parents=True)
         print(f"shipped: {json.dumps(metrics)}")
         return 0
     if args.steps is not None and args.steps < 1:
