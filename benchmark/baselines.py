@@ -50,6 +50,7 @@ from torch import Tensor
 from kstereo.checks import check_stereo_pair
 
 __all__ = [
+    "DEFAULT_TTA_STEPS",
     "FILL_RULES",
     "SGBM_PARAMETERS",
     "SGBMParams",
@@ -62,7 +63,14 @@ __all__ = [
     "sgbm_confidence",
     "sgbm_disparity",
     "sgbm_params",
+    "sgbm_proxy",
 ]
+
+#: The default steps of test-time adaptation (``kstereo bench --adapt``, ``kstereo predict --adapt``,
+#: ``python -m benchmark.reproduction measure --adapt``): about 5 minutes on Motorcycle (quarter size,
+#: 500x741) on a 2-core CPU (2.4 s a step at 224x448 crops and 8 iterations, plus the SGBM proxy and the
+#: prediction).
+DEFAULT_TTA_STEPS = 100
 
 #: Names of the rules of `fill_invalid`.
 FILL_RULES: tuple[str, ...] = ("left", "background", "none")
@@ -474,3 +482,45 @@ def sgbm_confidence(
     right_disparity = right_disparity_from_flipped(matcher, left, right)
     conf = left_right_confidence(disparity, right_disparity, scale)
     return disparity, invalid, torch.where(invalid, torch.zeros_like(conf), conf)
+
+
+def sgbm_proxy(num_disparities: int | None = None) -> Any:
+    """OpenCV's SGBM (the benchmark's parameters, invalid pixels left at 0) as a proxy matcher.
+
+    The matcher of the proxy labels of self-supervised adaptation (`kstereo.training.adapt.UnlabeledPairs`:
+    ``kstereo adapt``, ``--adapt`` of ``kstereo bench`` and ``kstereo predict``, and
+    ``python -m benchmark.reproduction measure --adapt``).
+
+    Args:
+        num_disparities: the search range; ``None``: a quarter of the image width. Rounded up to a
+            multiple of 16 and capped so that the image is wide enough for OpenCV.
+
+    Returns:
+        ``proxy_fn(left, right) -> (B, 1, H, W)`` disparity, 0 where SGBM found no match (its own
+        uniqueness test, ``uniquenessRatio 10``, and left-right check, ``disp12MaxDiff 1``, included).
+        ``proxy_fn`` raises ``ValueError`` for images too narrow for 16 disparities.
+
+    Shape:
+        - left, right: $(B, 3, H, W)$ (or $(B, 1, H, W)$)
+        - Output: $(B, 1, H, W)$
+
+    Examples:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> right = torch.rand(1, 3, 32, 96, generator=g)
+        >>> left = torch.roll(right, shifts=4, dims=-1)
+        >>> d = sgbm_proxy()(left, right)
+        >>> d.shape, round(d[0, 0, 8:24, 70:90].median().item(), 2), bool((d[..., :16] == 0).all())
+        (torch.Size([1, 1, 32, 96]), 4.0, True)
+    """
+    base = SGBMParams(fill="none")
+
+    def proxy_fn(left: Any, right: Any) -> Any:
+        width = int(left.shape[-1])
+        wanted = num_disparities if num_disparities else max(16, width // 4)
+        limit = width - base.min_disparity - base.block_size
+        num = min(16 * math.ceil(wanted / 16), 16 * (limit // 16))
+        if num < 16:
+            raise ValueError(f"the images are {width} px wide: too narrow for an SGBM proxy (need at least 32 px)")
+        return sgbm_disparity(left, right, replace(base, num_disparities=num))[0]
+
+    return proxy_fn

@@ -1,47 +1,17 @@
-"""What ``kstereo adapt``, ``bench --adapt`` and ``predict --adapt`` share: the SGBM proxy and the options."""
+"""What ``bench --adapt`` and ``predict --adapt`` share: the options.
+
+The SGBM proxy matcher and the default steps live in `benchmark.baselines` (``sgbm_proxy``,
+``DEFAULT_TTA_STEPS``), which the benchmark's own measurements use too.
+"""
 
 from __future__ import annotations
 
 import argparse
-import math
-from typing import Any
 
+from benchmark.baselines import DEFAULT_TTA_STEPS
 from kstereo.cli import CLIError
 
-__all__ = ["DEFAULT_TTA_STEPS", "add_tta_arguments", "check_tta_arguments", "sgbm_proxy", "tta_steps"]
-
-#: The default steps of ``--adapt``: about 5 minutes on Motorcycle (quarter size, 500x741) on a 2-core
-#: CPU (2.4 s a step at 224x448 crops and 8 iterations, plus the SGBM proxy and the prediction).
-DEFAULT_TTA_STEPS = 100
-
-
-def sgbm_proxy(num_disparities: int | None = None) -> Any:
-    """OpenCV's SGBM (the benchmark's parameters, invalid pixels left at 0) as a proxy matcher.
-
-    Args:
-        num_disparities: the search range; ``None``: a quarter of the image width. Rounded up to a
-            multiple of 16 and capped so that the image is wide enough for OpenCV.
-
-    Returns:
-        ``proxy_fn(left, right) -> (B, 1, H, W)`` disparity, 0 where SGBM found no match (its own
-        uniqueness test, ``uniquenessRatio 10``, and left-right check, ``disp12MaxDiff 1``, included).
-    """
-    import dataclasses
-
-    from benchmark.baselines import SGBMParams, sgbm_disparity
-
-    base = SGBMParams(fill="none")
-
-    def proxy_fn(left: Any, right: Any) -> Any:
-        width = int(left.shape[-1])
-        wanted = num_disparities if num_disparities else max(16, width // 4)
-        limit = width - base.min_disparity - base.block_size
-        num = min(16 * math.ceil(wanted / 16), 16 * (limit // 16))
-        if num < 16:
-            raise CLIError(f"the images are {width} px wide: too narrow for an SGBM proxy (need at least 32 px)")
-        return sgbm_disparity(left, right, dataclasses.replace(base, num_disparities=num))[0]
-
-    return proxy_fn
+__all__ = ["add_tta_arguments", "check_tta_arguments", "tta_steps"]
 
 
 def add_tta_arguments(parser: argparse.ArgumentParser) -> None:

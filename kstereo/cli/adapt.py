@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     """Adapt; returns 0 when done, 128 + the signal's number when stopped by one."""
     import dataclasses
 
-    from kstereo.cli._adapt import sgbm_proxy
+    from benchmark.baselines import sgbm_proxy
     from kstereo.cli._device import parse_device
     from kstereo.training import Trainer, TrainingInterrupted, find_resumable_checkpoint
     from kstereo.training.adapt import UnlabeledPairs, _crop_for, _RandomPairCrop, adapt_config

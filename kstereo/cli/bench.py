@@ -298,8 +298,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _adapt_methods(args: argparse.Namespace, dataset: Any, methods: list[Any], device: Any) -> None:
     """``--adapt``: replace each learned model by a copy adapted on the evaluated pairs (their views only)."""
+    from benchmark.baselines import sgbm_proxy
     from benchmark.methods import ModelMethod
-    from kstereo.cli._adapt import sgbm_proxy
     from kstereo.training.adapt import UnlabeledPairs, adapt_model
 
     frames = len(dataset) if args.max_frames is None else min(len(dataset), args.max_frames)
@@ -319,8 +319,8 @@ def _adapt_methods(args: argparse.Namespace, dataset: Any, methods: list[Any], d
 
 def _adapt_online_methods(args: argparse.Namespace, methods: list[Any], device: Any) -> None:
     """``--adapt-online``: each learned model becomes an `OnlineAdaptation` of a copy (one step per frame)."""
+    from benchmark.baselines import sgbm_proxy
     from benchmark.methods import ModelMethod
-    from kstereo.cli._adapt import sgbm_proxy
     from kstereo.training.adapt import OnlineAdaptation
 
     for m in methods:

@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _adapt(args: argparse.Namespace, model: Any, left: Any, right: Any, device: Any) -> Any:
     """``--adapt``: a copy of ``model`` adapted on this pair (self-supervised) for ``args.adapt`` steps."""
-    from kstereo.cli._adapt import sgbm_proxy
+    from benchmark.baselines import sgbm_proxy
     from kstereo.training.adapt import adapt_model
     from kstereo.types import StereoSample
 
