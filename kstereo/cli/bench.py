@@ -52,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dataset",
         default="motorcycle",
         metavar="NAME",
-        help="dataset and protocol: motorcycle (embedded, the default), kitti2012, kitti2015, eth3d, "
+        help="dataset and protocol: motorcycle (embedded, the default), aloe (embedded, the validation pair), "
+        "kitti2012, kitti2015, eth3d, "
         "middlebury_f, middlebury_h, middlebury_q or sceneflow; any other data_loaders dataset "
         "(middlebury2014, things, synthetic, ...) with the generic protocol",
     )
