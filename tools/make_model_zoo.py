@@ -372,9 +372,14 @@ def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> l
         f"- Data: {extra.get('data')}",
         f"- Machine: {extra.get('trained_on')}",
         "",
-        f"**Evaluation** (the header's record; at the {header.get('config', {}).get('iters')} iterations of the "
-        "header's config, the [reproduction page](../reproduction.md)'s runs; the model runs its "
-        f"{extra.get('train_iters')} training iterations by default, see that page's EPE against iterations)",
+        "**Evaluation** (the header's record, the [reproduction page](../reproduction.md)'s runs, at "
+        + (
+            f"{extra['evaluation_iters']} iterations, the model's default; "
+            if "evaluation_iters" in extra
+            else f"the {header.get('config', {}).get('iters')} iterations of the header's config; the model runs its "
+            f"{extra.get('train_iters')} training iterations by default; "
+        )
+        + "see that page's EPE against iterations)",
         "",
         "| data | region | EPE (px) | bad-1 (%) | bad-2 (%) | bad-3 (%) |",
         "|---|---|---|---|---|---|",

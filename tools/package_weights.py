@@ -94,7 +94,10 @@ def package_run(
         else ", ".join(config.data)
     )
     evaluation: dict[str, Any] = {}
+    evaluation_iters = None
     if results is not None:
+        # measure scores each model at its default iterations (results of older runs: at the curves' end)
+        evaluation_iters = results.get("models", {}).get(name, {}).get("iters", results.get("iters"))
         for dataset in results["datasets"]:
             evaluation[dataset] = {
                 region: {k: v for k, v in metrics.items() if k in ("epe", "bad1", "bad2", "bad3")}
@@ -113,6 +116,8 @@ def package_run(
         "trained_on": trained_on,
         "evaluation": evaluation,
     }
+    if evaluation_iters is not None:
+        extra["evaluation_iters"] = evaluation_iters
     target.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, target, extra=extra)
     return target

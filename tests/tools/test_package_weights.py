@@ -42,6 +42,12 @@ def test_package_records_the_provenance(package, smoke_run, tmp_path):
     assert (extra["commit"], extra["trained_on"]) == ("a" * 40, "this CPU")
     assert extra["data"].startswith("synthetic: 10000 scenes of 48x80, seed 0"), extra["data"]
     assert extra["evaluation"] == {"motorcycle": {"all": {"epe": 3.5, "bad2": 40.0}}}  # no pixel count
+    assert "evaluation_iters" not in extra, "results without iterations record none"
+    results = {**results, "iters": 32, "models": {"wavelet_raft": {"iters": 8}}}
+    assert (
+        package.package_run(done, tmp_path / "w8.safetensors", results, commit="a" * 40) == tmp_path / "w8.safetensors"
+    )
+    assert read_checkpoint_header(tmp_path / "w8.safetensors")["extra"]["evaluation_iters"] == 8  # the model's own
     model = load_model(out)
     assert model.model_name == "wavelet_raft"
     assert not model.training
