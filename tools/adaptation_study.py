@@ -33,6 +33,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "lr_2e-4": {"lr": 2e-4},
     "proxy_0.3": {"proxy_weight": 0.3},
     "no_proxy": {"proxy_weight": 0.0},
+    "lr_2e-4_proxy_3": {"lr": 2e-4, "proxy_weight": 3.0},
 }
 #: The pair's scale: Middlebury's third size (427x370), disparities up to 71 px like Motorcycle's quarter size.
 ALOE_SCALE = 1 / 3

@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--data", metavar="pairs:DIR", help="the pairs to adapt on: pairs:DIR, or any NAME:ROOT dataset"
     )
     parser.add_argument("--steps", type=int, help="optimizer steps (default 100)")
-    parser.add_argument("--lr", type=float, help="AdamW's constant learning rate (default 5e-5)")
+    parser.add_argument("--lr", type=float, help="AdamW's constant learning rate (default 2e-4)")
     parser.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), help="random crop (default 224 448)")
     parser.add_argument("--iters", type=int, help="update iterations (default: the model's)")
     parser.add_argument("--seed", type=int, help="default 0")

@@ -21,8 +21,9 @@ $\gamma^{n-1-i}$ as the supervised sequence loss. Checkpoints, signals and resum
 The matcher is passed in (``proxy_fn``): kstereo imports no benchmark, and the command line hands it
 OpenCV's SGBM of ``benchmark.baselines``. Without one, the proxy term is left out.
 
-The recipe (`ADAPT_DEFAULTS`), chosen on held-out synthetic pairs (see the adaptation page of the
-documentation), never on a benchmark's images: AdamW at a constant ``lr`` 5e-5 (a one-cycle schedule
+The recipe (`ADAPT_DEFAULTS`), checked on held-out synthetic pairs and its learning rate chosen on the real
+validation pair, Aloe (see the adaptation page of the documentation), never on a benchmark's evaluation
+images: AdamW at a constant ``lr`` 2e-4 (a one-cycle schedule
 with no warm-up and no decay), batch 1, random crops of 224x448 (the whole image when smaller), the
 model's own update iterations, gradient clipping at 1, frozen batch norm; loss weights of
 [`SelfSupervisedLoss`][kstereo.losses.self_supervised.SelfSupervisedLoss]'s defaults.
@@ -79,7 +80,7 @@ LOSS_OPTIONS = (
 #: The adaptation recipe (see the module notes); `adapt_config` and `adapt_model` take overrides.
 ADAPT_DEFAULTS: Mapping[str, Any] = {
     "steps": 100,
-    "lr": 5e-5,
+    "lr": 2e-4,
     "crop_size": (224, 448),
     "batch_size": 1,
     "weight_decay": 1e-5,
@@ -287,7 +288,7 @@ def adapt_config(model: nn.Module, iters: int | None = None, **overrides: Any) -
         >>> model = kstereo.create_model("raft_stereo", iters=6)
         >>> cfg = adapt_config(model, steps=10)
         >>> cfg.objective, cfg.steps, cfg.train_iters, cfg.lr, cfg.objective_options["proxy_weight"]
-        ('self_supervised', 10, 6, 5e-05, 1.0)
+        ('self_supervised', 10, 6, 0.0002, 1.0)
     """
     values = {**ADAPT_DEFAULTS, **overrides}
     loss = {k: values.pop(k) for k in LOSS_OPTIONS if k in values}

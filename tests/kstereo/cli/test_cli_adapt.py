@@ -47,7 +47,7 @@ def test_adapt_writes_a_checkpoint_that_loads(source, tmp_path: Path, capsys) ->
     assert extra["adapted"]["steps"] == 2
     assert extra["adapted"]["proxy"] == "sgbm"
     assert extra["adapted"]["data"] == f"pairs:{pairs}"
-    assert extra["adapted"]["lr"] == 5e-5
+    assert extra["adapted"]["lr"] == 2e-4
     # a finished run, resumed, has nothing left to do and says so
     assert main(["adapt", "--resume", str(out), "--no-progress"]) == 0
 

@@ -113,7 +113,7 @@ class TestObjective:
             TrainConfig(objective_options={"proxy_weight": 1.0})
         cfg = adapt_config(_model(), steps=3)
         assert TrainConfig.from_dict(cfg.to_dict()) == cfg
-        assert cfg.lr == 5e-5
+        assert cfg.lr == 2e-4  # chosen on the validation pair (tools/adaptation_study.py)
         assert cfg.train_iters == 2
         assert cfg.recipe == "self_supervised"
 
