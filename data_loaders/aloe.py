@@ -147,8 +147,8 @@ def load_aloe(scale: float = 0.5) -> StereoSample:
         ValueError: for any other scale (the message names the accepted ones and the one given).
 
     Shape:
-        - left, right: :math:`(3, h, w)`: ``(3, 1110, 1282)``, ``(3, 555, 641)`` or ``(3, 370, 427)``.
-        - disparity, valid, nonocc: :math:`(1, h, w)`.
+        - left, right: $(3, h, w)$: ``(3, 1110, 1282)``, ``(3, 555, 641)`` or ``(3, 370, 427)``.
+        - disparity, valid, nonocc: $(1, h, w)$.
 
     Examples:
         >>> s = load_aloe()

@@ -310,14 +310,16 @@ def render_page(results: Mapping[str, Any], image_dir: str = "img") -> str:
         "",
         GENERATED,
         "",
-        "kstereo ships two models trained here, on a 2-core CPU machine, with the project's own `kstereo train`:",
-        "`raft_stereo_small` and `wavelet_raft_small` (`kstereo.create_model(name, pretrained=True)`). Both",
-        "were trained identically (recipe `small`: same seeds, data order, steps and schedule) on the synthetic",
-        "generator only, and differ only by the paper's components (E_l on LL, E_h, the HPU with IFA and",
-        "HP-LSTM). This page measures them, and the paper's claim, at that scale.",
+        "kstereo ships the two models this page compares, trained here on a 2-core CPU machine with the",
+        "project's own `kstereo train`: `raft_stereo_small` and `wavelet_raft_small`",
+        "(`kstereo.create_model(name, pretrained=True)`). Both were trained identically (recipe `small`: same",
+        "seeds, data order, steps and schedule) on the synthetic generator only, and differ only by the paper's",
+        "components (E_l on LL, E_h, the HPU with IFA and HP-LSTM). This page measures them, and the paper's",
+        "claim, at that scale.",
         *(
             [
-                "The paper's `w/o HPU` ablation is measured beside them: "
+                "The paper's `w/o HPU` ablation (RAFT-Stereo's GRU fed with F_h in place of the HPU), trained "
+                "identically, is measured beside them: "
                 + "; ".join(f"`{n}` ({_weights_note(results['models'][n])})" for n in ablations)
                 + ".",
             ]

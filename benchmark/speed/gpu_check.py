@@ -4,7 +4,7 @@ Run once on a machine with a CUDA device (it also runs with ``--device cpu``, fo
 itself on a CPU machine at a small size). In one process:
 
 1. **Parity.** Every checked model (`MODELS`: RAFT-Stereo, Wavelet-RAFT and IGEV-Stereo at their default
-   configurations with seeded random weights, and the two shipped small models with their weights) runs
+   configurations with seeded random weights, and every shipped small model with its weights) runs
    on the Motorcycle pair resized to ``--parity-size`` on the CPU in fp32 and on the device in fp32 and
    bf16 autocast; the script reports the maximum and mean absolute difference of the full-resolution
    disparities against the CPU's, and whether fp32 stays within `PARITY_BOUND` (1e-2 px max, 1e-3 px
@@ -49,6 +49,7 @@ MODELS: tuple[tuple[str, str, bool], ...] = (
     ("IGEV-Stereo", "igev_stereo", False),
     ("RAFT-Stereo-small (shipped)", "raft_stereo_small", True),
     ("Wavelet-RAFT-small (shipped)", "wavelet_raft_small", True),
+    ("Wavelet-RAFT-small w/o HPU (shipped)", "wavelet_raft_small_gru", True),
 )
 #: fp32 device against fp32 CPU, in pixels: (max, mean).
 PARITY_BOUND = (1e-2, 1e-3)

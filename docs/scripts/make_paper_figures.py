@@ -49,6 +49,8 @@ from kstereo.metrics import frequency_masks
 from kstereo.upsample import pad_to_multiple, unpad
 
 OUT = Path(__file__).resolve().parents[1] / "img" / "paper"
+#: the two compared shipped models (pinned, not ``list_pretrained()``: the "w/o HPU" ablation that also ships is
+#: not in these figures)
 MODELS = ("raft_stereo_small", "wavelet_raft_small")
 #: the Motorcycle protocol's padding (`benchmark.protocols`: ``pad_multiple=32``)
 PAD_TO = 32
@@ -352,7 +354,7 @@ def shown_iterations(iterations: int) -> list[int]:
 
 
 def make_figures() -> dict[str, bytes]:
-    """Run both shipped models on Motorcycle and draw every figure; returns ``{file name: PNG bytes}``."""
+    """Run the two compared shipped models on Motorcycle and draw every figure; returns ``{file name: PNG bytes}``."""
     sample = get_dataset("motorcycle")[0]
     left, right = sample.left[None], sample.right[None]
     high, low = frequency_masks(sample.disparity[None], sample.valid[None])

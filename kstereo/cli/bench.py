@@ -1,7 +1,8 @@
 """``kstereo bench``: evaluate methods on a dataset under its protocol and print a comparison table.
 
 With no arguments it runs OpenCV's SGBM and every model that ships trained weights
-(``kstereo.models.list_pretrained``: ``raft_stereo_small`` and ``wavelet_raft_small``) on the embedded
+(``kstereo.models.list_pretrained``: ``raft_stereo_small`` and ``wavelet_raft_small``, and
+``wavelet_raft_small_gru``, the paper's "w/o HPU" ablation trained identically) on the embedded
 Middlebury "Motorcycle" pair (no download) and prints the Markdown table. Methods are ``sgbm``,
 registry models (their shipped weights where they have some, else random weights: the table's
 ``weights`` column says which), kstereo checkpoints (``.safetensors``) and official RAFT-Stereo,

@@ -106,4 +106,5 @@ register_model(
     "wavelet_raft_small_gru",
     WaveletRAFTConfig(**SMALL_WIDTHS, **SMALL_HF_WIDTHS, update_operator="gru", ifa_rounds=0),  # type: ignore[arg-type]
     "wavelet_raft_small's 'w/o HPU' ablation: RAFT-Stereo's GRU fed with F_h concatenated, no IFA",
+    weights="wavelet_raft_small_gru.safetensors",
 )(WaveletRAFT)

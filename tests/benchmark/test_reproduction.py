@@ -102,12 +102,10 @@ def test_the_page_and_packaging_are_not_commands_of_the_package(capsys):
         assert f"invalid choice: '{command}'" in capsys.readouterr().err
 
 
-def test_default_models_are_both_and_the_shipped_ablations():
-    from kstereo.models import list_pretrained
-
-    shipped = "wavelet_raft_small_gru" in list_pretrained()
-    ablation = ["wavelet_raft_small_gru"] if shipped else []
-    assert default_models() == ["raft_stereo_small", "wavelet_raft_small", *ablation]
+def test_default_models_are_the_two_compared_and_the_shipped_ablation(monkeypatch):
+    assert default_models() == ["raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"]
+    monkeypatch.setattr("kstereo.models.list_pretrained", lambda: ["raft_stereo_small", "wavelet_raft_small"])
+    assert default_models() == ["raft_stereo_small", "wavelet_raft_small"]  # an ablation without weights: left out
     assert [name for name, _ in MODELS] == ["raft_stereo_small", "wavelet_raft_small"]
     assert set(LABELS) >= set(default_models())
 

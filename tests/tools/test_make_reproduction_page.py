@@ -287,6 +287,7 @@ def test_page_with_the_ablation_has_its_column_and_section(page):
     assert "| synthetic | 8 | 3.000 / 6.000 | 2.500 / 5.000 | 2.000 / 4.000 | yes | yes |" in text
     assert "motorcycle: lower EPE at 32 and lower EPE-high at 32 of 32 iterations" in text
     assert "`wavelet_raft_small_gru` (shipped weights: trained)" in text
+    assert "`w/o HPU` ablation (RAFT-Stereo's GRU fed with F_h in place of the HPU), trained identically" in text
     worse = page.render_page(_page_results({**BOTH, "wavelet_raft_small_gru": 1.0}))
     assert "| motorcycle | 8 | 3.000 / 6.000 | 1.000 / 2.000 | 2.000 / 4.000 | **no** | **no** |" in worse
     without = page.render_page(_page_results(BOTH))

@@ -25,8 +25,9 @@ def test_default_run_prints_the_motorcycle_table(capsys: pytest.CaptureFixture[s
     row = next(line for line in out.splitlines() if line.startswith("| sgbm |"))
     # EPE 1.555, bad-1 12.02, bad-2 9.85, bad-3 8.94 (the performance notes' SGBM figures)
     assert row.startswith("| sgbm | classical | 1.555 | 12.02 | 9.85 | 8.94 |")
-    # and every model whose trained weights ship, labelled with its recipe and steps
-    for name in ("raft_stereo_small", "wavelet_raft_small"):
+    # and every model whose trained weights ship (the two compared and the "w/o HPU" ablation),
+    # labelled with its recipe and steps
+    for name in ("raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"):
         assert f"| {name} | trained, small, 1200 |" in out, out
 
 

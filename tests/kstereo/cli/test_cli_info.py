@@ -24,8 +24,10 @@ def test_info_without_a_model_lists_every_model_and_marks_the_shipped_weights(ca
     out = capsys.readouterr().out
     rows = _rows(out)
     assert set(rows) == set(list_models())
-    assert list_pretrained(), "no shipped weights to mark"
-    assert {name for name, mark in rows.items() if mark == "shipped"} == set(list_pretrained())
+    marked = {name for name, mark in rows.items() if mark == "shipped"}
+    # the two compared small models and the "w/o HPU" ablation trained identically, and only them
+    assert marked == {"raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"}, marked
+    assert marked == set(list_pretrained())
     assert "kstereo info NAME" in out
     assert main(["info", "--list"]) == 0
     assert _rows(capsys.readouterr().out) == rows

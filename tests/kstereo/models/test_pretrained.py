@@ -8,16 +8,21 @@ from benchmark.reproduction import synthetic_test_set
 from kstereo.checkpoint import read_checkpoint_header
 from kstereo.models import list_pretrained, weights_path
 
-SHIPPED = ["raft_stereo_small", "wavelet_raft_small"]
+#: The two compared models and the paper's "w/o HPU" ablation, trained identically.
+SHIPPED = ["raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"]
 #: EPE bound (px) on the first held-out test scene at 8 iterations: the shipped weights' measured EPE
-#: (raft_stereo_small 2.236, wavelet_raft_small 2.514) plus about 10 %.
-EPE_BOUND = {"raft_stereo_small": 2.45, "wavelet_raft_small": 2.75}
+#: (raft_stereo_small 2.236, wavelet_raft_small 2.514, wavelet_raft_small_gru 1.526) plus about 10 %.
+EPE_BOUND: dict[str, float | None] = {
+    "raft_stereo_small": 2.45,
+    "wavelet_raft_small": 2.75,
+    "wavelet_raft_small_gru": 1.70,
+}
 
 
-def test_both_small_models_ship_weights():
-    assert [n for n in SHIPPED if n in list_pretrained()] == SHIPPED
+def test_the_small_models_and_the_ablation_ship_weights():
+    assert list_pretrained() == sorted(SHIPPED)
     total = sum(weights_path(n).stat().st_size for n in SHIPPED)
-    assert total <= 30 * 2**20  # the package's budget for weights
+    assert total <= 30 * 2**20, f"shipped weights take {total / 2**20:.1f} MiB, the budget is 30 MiB"
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -28,7 +33,9 @@ def test_header_records_the_provenance(name):
     assert extra["seed"] == 0
     assert len(extra["commit"]) == 40
     assert extra["data"].startswith("synthetic: ")
-    assert set(extra["evaluation"]) == {"synthetic", "motorcycle"}
+    assert {"synthetic", "motorcycle"} <= set(extra["evaluation"]), extra["evaluation"].keys()
+    # packaged since the reproduction measurement added Aloe and scores at the model's default iterations
+    assert set(extra["evaluation"]) <= {"synthetic", "motorcycle", "aloe"}, extra["evaluation"].keys()
     model = kstereo.create_model(name, pretrained=True)
     assert model.weights_info == "trained, small, 1200"
     assert not model.training
@@ -44,5 +51,7 @@ def test_pretrained_predicts_a_held_out_synthetic_scene(name):
         epe = (model(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
         noise = (random(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
     learned, untrained = epe[scene.valid].mean().item(), noise[scene.valid].mean().item()
-    assert learned < EPE_BOUND[name], learned
+    bound = EPE_BOUND[name]
+    assert bound is not None, f"{name}: no EPE bound yet; its measured EPE is {learned:.3f} px"
+    assert learned < bound, learned
     assert learned < 0.5 * untrained, (learned, untrained)  # learned, not a lucky constant
