@@ -220,19 +220,12 @@ def sceneflow() -> Protocol:
     )
 
 
-def motorcycle() -> Protocol:
-    """The embedded Middlebury 2014 "Motorcycle" pair (quarter size, 500x741, shipped by scikit-image).
-
-    Every pixel with finite ground truth counts (``nan`` marks unknown); there is no occlusion mask,
-    so ``noc`` equals ``all``. Reports EPE, bad-1/2/3, RMSE, A50-A99 and EPE_high/EPE_low. Neither
-    reference script evaluates this pair. SGBM keeps its default 64 disparities here (the
-    performance notes' reference figures; the pair's quarter-size ``ndisp`` is 68, so
-    ``--sgbm num_disparities=80`` covers it).
-    """
+def _embedded_pair(name: str, split: str) -> Protocol:
+    """An embedded real pair's protocol: every known pixel, bad-1/2/3 (bad-2 the main), all/high/low regions."""
     return Protocol(
-        name="motorcycle",
-        dataset="motorcycle",
-        split="test",
+        name=name,
+        dataset=name,
+        split=split,
         thresholds=(1.0, 2.0, 3.0),
         main_threshold=2.0,
         regions=("all", "high", "low"),
@@ -245,6 +238,18 @@ def motorcycle() -> Protocol:
             ("low", "epe", "pooled"),
         ),
     )
+
+
+def motorcycle() -> Protocol:
+    """The embedded Middlebury 2014 "Motorcycle" pair (quarter size, 500x741, shipped by scikit-image).
+
+    Every pixel with finite ground truth counts (``nan`` marks unknown); there is no occlusion mask,
+    so ``noc`` equals ``all``. Reports EPE, bad-1/2/3, RMSE, A50-A99 and EPE_high/EPE_low. Neither
+    reference script evaluates this pair. SGBM keeps its default 64 disparities here (the
+    performance notes' reference figures; the pair's quarter-size ``ndisp`` is 68, so
+    ``--sgbm num_disparities=80`` covers it).
+    """
+    return _embedded_pair("motorcycle", "test")
 
 
 def aloe() -> Protocol:
@@ -263,22 +268,7 @@ def aloe() -> Protocol:
         >>> p.dataset, p.split, p.main_threshold, p.regions
         ('aloe', 'train', 2.0, ('all', 'high', 'low'))
     """
-    return Protocol(
-        name="aloe",
-        dataset="aloe",
-        split="train",
-        thresholds=(1.0, 2.0, 3.0),
-        main_threshold=2.0,
-        regions=("all", "high", "low"),
-        headline=(
-            ("all", "epe", "pooled"),
-            ("all", "bad1", "pooled"),
-            ("all", "bad2", "pooled"),
-            ("all", "bad3", "pooled"),
-            ("high", "epe", "pooled"),
-            ("low", "epe", "pooled"),
-        ),
-    )
+    return _embedded_pair("aloe", "train")
 
 
 def generic(dataset: str, split: str = "train") -> Protocol:
