@@ -243,7 +243,13 @@ class AtIterationsMethod(ModelMethod):
 
 
 def adapt_on_pairs(
-    model: torch.nn.Module, dataset: Any, steps: int, *, iters: int | None = None, progress: bool = False
+    model: torch.nn.Module,
+    dataset: Any,
+    steps: int,
+    *,
+    iters: int | None = None,
+    progress: bool = False,
+    **overrides: Any,
 ) -> torch.nn.Module:
     """A copy of ``model`` adapted on every pair of ``dataset``, as ``kstereo bench --adapt`` does.
 
@@ -254,20 +260,29 @@ def adapt_on_pairs(
 
     Args:
         model: the model (not modified).
-        dataset: a map-style dataset (or list) of `StereoSample`.
+        dataset: a map-style dataset (or list) of `StereoSample`; or an `UnlabeledPairs` made once for
+            several models (its cached proxy labels are then reused).
         steps: adaptation steps (`benchmark.baselines.DEFAULT_TTA_STEPS` is the default of ``--adapt``).
         iters: update iterations during adaptation (default: the model's ``config.iters``).
         progress: show the engine's progress bar.
+        **overrides: recipe values that differ from `kstereo.training.adapt.ADAPT_DEFAULTS` (``lr``, ...).
 
     Returns:
         The adapted copy in eval mode (``weights_info``: ``"<weights>; adapted <steps> self-supervised on
         the test pairs"``; ``adaptation``: the recipe's values).
     """
-    from benchmark.baselines import sgbm_proxy
     from kstereo.training.adapt import UnlabeledPairs, adapt_model
 
-    pairs = UnlabeledPairs([dataset[i] for i in range(len(dataset))], sgbm_proxy())  # ground truth is dropped here
-    return adapt_model(model, pairs, steps, iters=iters, on="the test pairs", progress=progress)
+    pairs = dataset if isinstance(dataset, UnlabeledPairs) else _test_pairs(dataset)
+    return adapt_model(model, pairs, steps, iters=iters, on="the test pairs", progress=progress, **overrides)
+
+
+def _test_pairs(dataset: Any) -> Any:
+    """The pairs of ``dataset`` without their ground truth, with SGBM's proxy labels (cached per pair)."""
+    from benchmark.baselines import sgbm_proxy
+    from kstereo.training.adapt import UnlabeledPairs
+
+    return UnlabeledPairs([dataset[i] for i in range(len(dataset))], sgbm_proxy())  # ground truth dropped here
 
 
 def _load(name: str, checkpoint: str | None) -> torch.nn.Module:
@@ -349,10 +364,11 @@ def evaluate(
         ]
         adapted: dict[str, Any] = {}
         if adapt_steps is not None and key in REAL_PAIRS:
+            pairs = _test_pairs(dataset)  # one set for every model: the SGBM proxy is computed once per pair
             for n, m in models.items():
                 print(f"measure: adapting {n} on {key}, {adapt_steps} steps", file=sys.stderr)
                 start = time.perf_counter()
-                tuned = adapt_on_pairs(m, dataset, adapt_steps, iters=defaults[n], progress=progress)
+                tuned = adapt_on_pairs(m, pairs, adapt_steps, iters=defaults[n], progress=progress)
                 seconds = time.perf_counter() - start
                 weights = str(getattr(tuned, "weights_info", ""))
                 methods.append(AtIterationsMethod(tuned, adapted_name(n), weights, defaults[n], iters))

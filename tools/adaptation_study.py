@@ -1,7 +1,7 @@
 """Choose the test-time adaptation recipe on the validation pair, never on the evaluation pair.
 
 Each *setting* adapts a copy of a shipped model on the Aloe pair (`data_loaders.aloe`, third size:
-the project's real validation pair) with `kstereo.training.adapt.adapt_model` exactly as
+the project's real validation pair) with `benchmark.reproduction.adapt_on_pairs`, exactly as
 ``kstereo bench --adapt`` does (the SGBM proxy of `benchmark.baselines.sgbm_proxy`, the model's default
 iterations, the default steps), changing one value of the recipe (`kstereo.training.adapt.ADAPT_DEFAULTS`),
 and evaluates the adapted copy on the same pair with the ``aloe`` protocol. Motorcycle is not used.
@@ -51,13 +51,13 @@ def run_setting(model_name: str, setting: str, steps: int | None = None) -> dict
     """
     if setting not in SETTINGS:
         raise ValueError(f"unknown setting {setting!r}; expected one of {', '.join(SETTINGS)}")
-    from benchmark.baselines import DEFAULT_TTA_STEPS, sgbm_proxy
+    from benchmark.baselines import DEFAULT_TTA_STEPS
     from benchmark.methods import ModelMethod
     from benchmark.protocols import get_protocol
+    from benchmark.reproduction import adapt_on_pairs
     from benchmark.runner import run_benchmark
     from data_loaders.aloe import AloeDataset
     from kstereo.models import create_model
-    from kstereo.training.adapt import UnlabeledPairs, adapt_model
 
     dataset, protocol = AloeDataset(scale=ALOE_SCALE), get_protocol("aloe")
     model = create_model(model_name, pretrained=True).eval()
@@ -73,8 +73,7 @@ def run_setting(model_name: str, setting: str, steps: int | None = None) -> dict
     steps = DEFAULT_TTA_STEPS if steps is None else steps
     overrides = dict(SETTINGS[setting])
     start = time.perf_counter()
-    pairs = UnlabeledPairs([dataset[0]], sgbm_proxy())
-    adapted = adapt_model(model, pairs, steps, iters=iters, on="the validation pair", **overrides)
+    adapted = adapt_on_pairs(model, dataset, steps, iters=iters, **overrides)
     seconds = time.perf_counter() - start
     return {
         "model": model_name,
