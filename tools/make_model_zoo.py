@@ -340,6 +340,21 @@ def render(results: dict[str, dict[str, Any]], runs: list[dict[str, Any]], offic
     return "\n".join(lines) + "\n"
 
 
+def _stage_lines(stages: list[dict[str, Any]]) -> list[str]:
+    """One line per stage of training a header records (weights fine-tuned from earlier packaged ones)."""
+    lines, first = [], 1
+    for k, stage in enumerate(stages, 1):
+        last = first + int(stage["steps"]) - 1
+        start = f", from `{stage['init'].split(' sha256 ')[0]}`" if stage.get("init") else ""
+        lr = f", peak lr {stage['lr']:g}" if stage.get("lr") is not None else ""
+        lines.append(
+            f"- Stage {k}, steps {first}-{last}{start}{lr}, seed {stage.get('seed')}, commit "
+            f"`{str(stage.get('commit'))[:10]}`: {stage.get('data')}; machine: {stage.get('trained_on')}"
+        )
+        first = last + 1
+    return lines
+
+
 def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> list[str]:
     f = r["flops"]
     extra = header.get("extra", {})
@@ -369,8 +384,11 @@ def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> l
         "",
         f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps, batch {extra.get('batch_size')}, "
         f"{extra.get('train_iters')} iterations, seed {extra.get('seed')}, commit `{str(extra.get('commit'))[:10]}`",
-        f"- Data: {extra.get('data')}",
-        f"- Machine: {extra.get('trained_on')}",
+        *(
+            _stage_lines(extra["stages"])
+            if extra.get("stages")
+            else [f"- Data: {extra.get('data')}", f"- Machine: {extra.get('trained_on')}"]
+        ),
         "",
         "**Evaluation** (the header's record, the [reproduction page](../reproduction.md)'s runs, at "
         + (

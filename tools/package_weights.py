@@ -12,12 +12,15 @@ atomically); its header's ``extra`` records the recipe, the steps, the data, the
 the steps ran and the evaluation (``--results``: the ``measure`` output for that checkpoint), which the
 model cards of the model zoo page (``tools/make_model_zoo.py``) show. Its ``recipe`` and ``step`` make the
 loaded model's ``weights_info`` (``trained, <recipe>, <steps>``), its ``train_iters`` the iterations the
-model runs by default.
+model runs by default. A run that fine-tunes trained weights (``kstereo train --init <packaged file>``) is a
+further stage of them: the header lists every stage in ``extra["stages"]`` (each with its data, seed, learning
+rate, commit and machine, and the file and sha256 it started from) and ``step`` counts all their steps.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -28,7 +31,7 @@ from typing import Any
 
 from benchmark.reproduction import pooled_metrics
 from benchmark.training_data import build_training_data
-from kstereo.checkpoint import save_checkpoint
+from kstereo.checkpoint import read_checkpoint_header, save_checkpoint
 from kstereo.models import load_model
 from kstereo.training.checkpointing import find_resumable_checkpoint
 from kstereo.training.config import TrainConfig
@@ -116,11 +119,50 @@ def package_run(
         "trained_on": trained_on,
         "evaluation": evaluation,
     }
+    earlier = _earlier_stages(config)
+    if earlier:
+        # a fine-tune of trained weights: the header counts every step the weights have seen
+        this = {key: extra[key] for key in _STAGE_KEYS}
+        this.update(lr=config.lr, init=_describe_init(Path(str(config.init_weights))))
+        extra["stages"] = [*earlier, this]
+        extra["step"] = extra["steps"] = sum(int(stage["steps"]) for stage in extra["stages"])
     if evaluation_iters is not None:
         extra["evaluation_iters"] = evaluation_iters
     target.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, target, extra=extra)
     return target
+
+
+#: What a header records of each stage of training (``extra["stages"]``).
+_STAGE_KEYS = ("recipe", "steps", "batch_size", "crop_size", "train_iters", "data", "seed", "commit", "trained_on")
+
+
+def _describe_init(path: Path) -> str:
+    """The weights a fine-tune started from: the file's name and sha256 (a path of the machine is not kept)."""
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return f"{path.name} sha256 {digest}"
+
+
+def _earlier_stages(config: TrainConfig) -> list[dict[str, Any]]:
+    """The stages of training behind a fine-tune's ``init_weights`` ([] if there are none to count).
+
+    A run that continues from weights alone (``start_step``) is the same stage, and an init without a
+    kstereo training record (random, an official checkpoint) has no stage to count. Weights packaged from
+    a fine-tune list their stages, so a fine-tune of those extends the list.
+    """
+    if config.init_weights is None or config.start_step:
+        return []
+    try:
+        extra = read_checkpoint_header(config.init_weights).get("extra") or {}
+    except ValueError:  # an official .pth: no kstereo header
+        return []
+    if "stages" in extra:
+        return [dict(stage) for stage in extra["stages"]]
+    if extra.get("step") is None:
+        return []
+    stage = {key: extra.get(key) for key in _STAGE_KEYS}
+    stage["steps"] = int(extra["step"])
+    return [stage]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

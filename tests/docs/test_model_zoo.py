@@ -81,7 +81,10 @@ def test_render_a_row_per_model_the_run_and_a_card_for_shipped_weights():
     assert "**A** (2000-01-01): `raft_stereo_small`; 2 threads, 3 round(s)" in text
     assert "load average 1.0-2.5" in text
     provenance = _rows(text, "## Weights, exactness, paper")
-    assert provenance["raft_stereo_small"][0].startswith("shipped ([card](#raft_stereo_small)): trained, small, 1200")
+    steps = read_checkpoint_header(weights_path("raft_stereo_small"))["extra"]["step"]
+    assert provenance["raft_stereo_small"][0].startswith(
+        f"shipped ([card](#raft_stereo_small)): trained, small, {steps}"
+    )
     assert provenance["raft_stereo_small"][1] == "no fixture at these widths; same code as `raft_stereo`"
     assert provenance["selective_raft_small"][:2] == ["none", "no fixture"]
     card = text.split("## raft_stereo_small", 1)[1]
@@ -89,6 +92,19 @@ def test_render_a_row_per_model_the_run_and_a_card_for_shipped_weights():
     assert f"| motorcycle | all | {epe:.3f} |" in card
     assert f"GMACs: {flops.total / 2e9:.1f} at 32x64" in card
     assert "## selective_raft_small" not in text
+
+
+def test_a_card_lists_each_stage_of_fine_tuned_weights():
+    stages = [
+        {"steps": 1200, "seed": 0, "commit": "a" * 40, "data": "synthetic: A", "trained_on": "CPU one"},
+        {"steps": 800, "seed": 1, "commit": "b" * 40, "data": "synthetic: B", "trained_on": "CPU two", "lr": 2e-4}
+        | {"init": "w.safetensors sha256 " + "c" * 64},
+    ]
+    assert ZOO["_stage_lines"](stages) == [
+        "- Stage 1, steps 1-1200, seed 0, commit `aaaaaaaaaa`: synthetic: A; machine: CPU one",
+        "- Stage 2, steps 1201-2000, from `w.safetensors`, peak lr 0.0002, seed 1, commit `bbbbbbbbbb`: synthetic: B; "
+        "machine: CPU two",
+    ]
 
 
 def test_the_page_has_a_row_per_registered_model_with_its_parameters():

@@ -1,13 +1,15 @@
 """tools/package_weights.py: a finished training run packaged as shipped weights, its provenance in the header."""
 
+import hashlib
 import json
 import shutil
 
 import pytest
 
-from kstereo.checkpoint import read_checkpoint_header
+from kstereo.checkpoint import read_checkpoint_header, save_checkpoint
 from kstereo.cli import main as kstereo_main
-from kstereo.models import load_model
+from kstereo.models import create_model, load_model
+from kstereo.training.recipes import get_recipe
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +55,39 @@ def test_package_records_the_provenance(package, smoke_run, tmp_path):
     assert not model.training
     with pytest.raises(FileExistsError, match="exists; pass overwrite=True"):
         package.package_run(done, out)
+
+
+def test_a_fine_tune_counts_every_stage(package, smoke_run, tmp_path):
+    done, _ = smoke_run
+    first = package.package_run(done, tmp_path / "first.safetensors", commit="a" * 40, trained_on="CPU one")
+    common = ["train", "--recipe", "smoke", "--no-progress", "--no-tensorboard", "--save-every", "1"]
+    tune = tmp_path / "tune"
+    assert (
+        kstereo_main([*common, "--init", str(first), "--steps", "1", "--seed", "1", "--lr", "1e-5", "--out", str(tune)])
+        == 0
+    )
+    second = package.package_run(tune, tmp_path / "second.safetensors", commit="b" * 40, trained_on="CPU two")
+    extra = read_checkpoint_header(second)["extra"]
+    assert (extra["step"], extra["steps"]) == (3, 3), "2 steps of the smoke run + 1 of the fine-tune"
+    assert [s["steps"] for s in extra["stages"]] == [2, 1]
+    assert [s["seed"] for s in extra["stages"]] == [0, 1]
+    assert [s["commit"] for s in extra["stages"]] == ["a" * 40, "b" * 40]
+    assert [s["trained_on"] for s in extra["stages"]] == ["CPU one", "CPU two"]
+    assert extra["stages"][1]["lr"] == 1e-5
+    digest = hashlib.sha256(first.read_bytes()).hexdigest()
+    assert extra["stages"][1]["init"] == f"first.safetensors sha256 {digest}", "the file, not a path of the machine"
+    # a fine-tune of the fine-tune extends the list
+    again = tmp_path / "again"
+    assert kstereo_main([*common, "--init", str(second), "--steps", "1", "--out", str(again)]) == 0
+    third = read_checkpoint_header(package.package_run(again, tmp_path / "third.safetensors"))["extra"]
+    assert (third["step"], [s["steps"] for s in third["stages"]]) == (4, [2, 1, 1])
+    # weights without a training record (random) start no stage list
+    random_init = tmp_path / "random.safetensors"
+    save_checkpoint(create_model("wavelet_raft", **get_recipe("smoke").config().model_options), random_init)
+    fresh = tmp_path / "fresh"
+    assert kstereo_main([*common, "--init", str(random_init), "--steps", "1", "--out", str(fresh)]) == 0
+    plain = read_checkpoint_header(package.package_run(fresh, tmp_path / "plain.safetensors"))["extra"]
+    assert ("stages" not in plain, plain["step"]) == (True, 1)
 
 
 def test_the_default_target_is_the_packages_weights_folder(package):

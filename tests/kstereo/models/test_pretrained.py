@@ -29,15 +29,20 @@ def test_the_small_models_and_the_ablation_ship_weights():
 def test_header_records_the_provenance(name):
     extra = read_checkpoint_header(weights_path(name))["extra"]
     assert extra["recipe"] == "small"
-    assert extra["step"] == extra["steps"] == 1200
-    assert extra["seed"] == 0
-    assert len(extra["commit"]) == 40
-    assert extra["data"].startswith("synthetic: ")
+    # the first 1200 steps of the small recipe (seed 0), then any fine-tunes of them, each a stage
+    stages = extra.get("stages", [extra])
+    assert (stages[0]["recipe"], stages[0]["steps"], stages[0]["seed"]) == ("small", 1200, 0)
+    assert extra["step"] == extra["steps"] == sum(stage["steps"] for stage in stages)
+    for stage in stages:
+        assert len(stage["commit"]) == 40
+        assert stage["data"].startswith("synthetic: ")
+    for stage in stages[1:]:
+        assert stage["init"].startswith(f"{name}.safetensors sha256 "), "a fine-tune of the shipped file"
     assert {"synthetic", "motorcycle"} <= set(extra["evaluation"]), extra["evaluation"].keys()
     # packaged since the reproduction measurement added Aloe and scores at the model's default iterations
     assert set(extra["evaluation"]) <= {"synthetic", "motorcycle", "aloe"}, extra["evaluation"].keys()
     model = kstereo.create_model(name, pretrained=True)
-    assert model.weights_info == "trained, small, 1200"
+    assert model.weights_info == f"trained, small, {extra['step']}"
     assert not model.training
 
 
