@@ -263,6 +263,32 @@ class StereoDataset(Dataset[StereoSample]):
         return f"{type(self).__name__}(root={str(self.root)!r}, split={self.split!r}, frames={len(self.frames)})"
 
 
+class EmbeddedPairDataset(Dataset[StereoSample]):
+    """A one-sample dataset of a real pair embedded in the package; a subclass says how to load it (`_load`).
+
+    Args:
+        transform: optional callable applied to the sample.
+    """
+
+    #: structured-light ground truth with unknown pixels (see `StereoDataset.dense_ground_truth`).
+    dense_ground_truth: bool = False
+
+    def __init__(self, transform: Transform | None = None) -> None:
+        self.transform = transform
+
+    def __len__(self) -> int:
+        return 1
+
+    def _load(self) -> StereoSample:
+        raise NotImplementedError
+
+    def __getitem__(self, index: int) -> StereoSample:
+        if index not in (0, -1):
+            raise IndexError(f"{type(self).__name__}: index {index} out of range for 1 sample")
+        sample = self._load()
+        return self.transform(sample) if self.transform is not None else sample
+
+
 def as_map(array: np.ndarray) -> torch.Tensor:
     """An (H, W) array as a (1, H, W) tensor (float32 for floats, bool for masks)."""
     t = torch.from_numpy(np.ascontiguousarray(array))

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_loaders._base import Transform, make_sample
+from data_loaders._base import EmbeddedPairDataset, Transform, make_sample
 from kstereo.types import StereoSample
 
 __all__ = ["ALOE_SCALES", "AloeDataset", "load_aloe"]
@@ -172,7 +172,7 @@ def load_aloe(scale: float = 0.5) -> StereoSample:
     return make_sample(image(left), image(right), meta, disparity.copy(), valid.copy())
 
 
-class AloeDataset(torch.utils.data.Dataset[StereoSample]):
+class AloeDataset(EmbeddedPairDataset):
     """A one-sample dataset holding the embedded Aloe validation pair (see `load_aloe`).
 
     Args:
@@ -188,22 +188,12 @@ class AloeDataset(torch.utils.data.Dataset[StereoSample]):
         (1, 'Aloe', AloeDataset(scale=0.5, frames=1))
     """
 
-    #: Middlebury 2006 structured-light ground truth with unknown pixels (see
-    #: `data_loaders.StereoDataset.dense_ground_truth`).
-    dense_ground_truth: bool = False
-
     def __init__(self, scale: float = 0.5, transform: Transform | None = None) -> None:
+        super().__init__(transform)
         self.scale, _ = _check_scale(scale)
-        self.transform = transform
 
-    def __len__(self) -> int:
-        return 1
-
-    def __getitem__(self, index: int) -> StereoSample:
-        if index not in (0, -1):
-            raise IndexError(f"AloeDataset: index {index} out of range for 1 sample")
-        sample = load_aloe(self.scale)
-        return self.transform(sample) if self.transform is not None else sample
+    def _load(self) -> StereoSample:
+        return load_aloe(self.scale)
 
     def __repr__(self) -> str:
         scale = "1/3" if self.scale == 1 / 3 else f"{self.scale}"

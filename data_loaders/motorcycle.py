@@ -17,7 +17,7 @@ import functools
 import numpy as np
 import torch
 
-from data_loaders._base import Transform, make_sample
+from data_loaders._base import EmbeddedPairDataset, make_sample
 from data_loaders.formats import MiddleburyCalib
 from kstereo.types import StereoSample
 
@@ -73,7 +73,7 @@ def load_motorcycle() -> StereoSample:
     return make_sample(image(left), image(right), meta, d)  # valid: the finite pixels
 
 
-class MotorcycleDataset(torch.utils.data.Dataset[StereoSample]):
+class MotorcycleDataset(EmbeddedPairDataset):
     """A one-sample dataset holding the embedded Motorcycle pair (see `load_motorcycle`).
 
     Args:
@@ -85,21 +85,8 @@ class MotorcycleDataset(torch.utils.data.Dataset[StereoSample]):
         (1, 'Motorcycle')
     """
 
-    #: Middlebury 2014 structured-light ground truth, non-finite where unknown (see
-    #: `data_loaders.StereoDataset.dense_ground_truth`).
-    dense_ground_truth: bool = False
-
-    def __init__(self, transform: Transform | None = None) -> None:
-        self.transform = transform
-
-    def __len__(self) -> int:
-        return 1
-
-    def __getitem__(self, index: int) -> StereoSample:
-        if index not in (0, -1):
-            raise IndexError(f"MotorcycleDataset: index {index} out of range for 1 sample")
-        sample = load_motorcycle()
-        return self.transform(sample) if self.transform is not None else sample
+    def _load(self) -> StereoSample:
+        return load_motorcycle()
 
     def calib(self, index: int = 0) -> MiddleburyCalib:
         """The quarter-size calibration, `MOTORCYCLE_CALIB`."""
