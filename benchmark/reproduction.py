@@ -67,6 +67,7 @@ __all__ = [
     "TEST_SCENES",
     "AtIterationsMethod",
     "adapt_on_pairs",
+    "adaptation_pairs",
     "adapted_name",
     "convergence_curve",
     "default_iters",
@@ -273,16 +274,32 @@ def adapt_on_pairs(
     """
     from kstereo.training.adapt import UnlabeledPairs, adapt_model
 
-    pairs = dataset if isinstance(dataset, UnlabeledPairs) else _test_pairs(dataset)
+    pairs = dataset if isinstance(dataset, UnlabeledPairs) else adaptation_pairs(dataset)
     return adapt_model(model, pairs, steps, iters=iters, on="the test pairs", progress=progress, **overrides)
 
 
-def _test_pairs(dataset: Any) -> Any:
-    """The pairs of ``dataset`` without their ground truth, with SGBM's proxy labels (cached per pair)."""
+def adaptation_pairs(dataset: Any, frames: int | None = None, proxy: bool = True) -> Any:
+    """The pairs of ``dataset`` to adapt on: their views only, with SGBM's proxy labels (cached per pair).
+
+    Args:
+        dataset: a map-style dataset (or list) of `StereoSample`.
+        frames: only the first ``frames`` pairs (default: all).
+        proxy: label the confident pixels with `benchmark.baselines.sgbm_proxy` (``False``: photometric only).
+
+    Returns:
+        A `kstereo.training.adapt.UnlabeledPairs` (ground truth is dropped there).
+
+    Examples:
+        >>> from data_loaders.synthetic import make_scene
+        >>> scenes = [make_scene(32, 48, max_disparity=8, seed=s) for s in range(3)]
+        >>> len(adaptation_pairs(scenes, frames=2, proxy=False))
+        2
+    """
     from benchmark.baselines import sgbm_proxy
     from kstereo.training.adapt import UnlabeledPairs
 
-    return UnlabeledPairs([dataset[i] for i in range(len(dataset))], sgbm_proxy())  # ground truth dropped here
+    count = len(dataset) if frames is None else min(len(dataset), frames)
+    return UnlabeledPairs([dataset[i] for i in range(count)], sgbm_proxy() if proxy else None)
 
 
 def _load(name: str, checkpoint: str | None) -> torch.nn.Module:
@@ -364,7 +381,7 @@ def evaluate(
         ]
         adapted: dict[str, Any] = {}
         if adapt_steps is not None and key in REAL_PAIRS:
-            pairs = _test_pairs(dataset)  # one set for every model: the SGBM proxy is computed once per pair
+            pairs = adaptation_pairs(dataset)  # one set for every model: the SGBM proxy is computed once per pair
             for n, m in models.items():
                 print(f"measure: adapting {n} on {key}, {adapt_steps} steps", file=sys.stderr)
                 start = time.perf_counter()

@@ -300,22 +300,16 @@ def run(args: argparse.Namespace) -> int:
 
 def _adapt_methods(args: argparse.Namespace, dataset: Any, methods: list[Any], device: Any) -> None:
     """``--adapt``: replace each learned model by a copy adapted on the evaluated pairs (their views only)."""
-    from benchmark.baselines import sgbm_proxy
     from benchmark.methods import ModelMethod
-    from kstereo.training.adapt import UnlabeledPairs, adapt_model
+    from benchmark.reproduction import adapt_on_pairs, adaptation_pairs
 
-    frames = len(dataset) if args.max_frames is None else min(len(dataset), args.max_frames)
-    pairs = UnlabeledPairs(
-        [dataset[i] for i in range(frames)], None if args.adapt_no_proxy else sgbm_proxy()
-    )  # ground truth is dropped here
+    pairs = adaptation_pairs(dataset, args.max_frames, proxy=not args.adapt_no_proxy)  # ground truth is dropped here
     for m in methods:
         if not isinstance(m, ModelMethod):
             continue
-        print(f"kstereo bench: adapting {m.name} on the {frames} test pair(s), {args.adapt} steps", file=sys.stderr)
+        print(f"kstereo bench: adapting {m.name} on the {len(pairs)} test pair(s), {args.adapt} steps", file=sys.stderr)
         m.model.to(device)
-        m.model = adapt_model(
-            m.model, pairs, args.adapt, iters=m.iters, on="the test pairs", progress=not args.no_progress
-        )
+        m.model = adapt_on_pairs(m.model, pairs, args.adapt, iters=m.iters, progress=not args.no_progress)
         m.weights = str(m.model.weights_info)
 
 
