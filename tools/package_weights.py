@@ -29,6 +29,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from benchmark.reproduction import pooled_metrics
 from benchmark.training_data import build_training_data
 from kstereo.checkpoint import read_checkpoint_header, save_checkpoint
@@ -119,11 +121,11 @@ def package_run(
         "trained_on": trained_on,
         "evaluation": evaluation,
     }
-    earlier = _earlier_stages(config)
+    earlier, init = _earlier_stages(config, checkpoint / "model.safetensors")
     if earlier:
         # a fine-tune of trained weights: the header counts every step the weights have seen
         this = {key: extra[key] for key in _STAGE_KEYS}
-        this.update(lr=config.lr, init=_describe_init(Path(str(config.init_weights))))
+        this.update(lr=config.lr, init=init)
         extra["stages"] = [*earlier, this]
         extra["step"] = extra["steps"] = sum(int(stage["steps"]) for stage in extra["stages"])
     if evaluation_iters is not None:
@@ -143,26 +145,37 @@ def _describe_init(path: Path) -> str:
     return f"{path.name} sha256 {digest}"
 
 
-def _earlier_stages(config: TrainConfig) -> list[dict[str, Any]]:
-    """The stages of training behind a fine-tune's ``init_weights`` ([] if there are none to count).
+def _earlier_stages(config: TrainConfig, final: Path) -> tuple[list[dict[str, Any]], str | None]:
+    """The stages of training behind a fine-tune's ``init_weights``, and the file it started from.
 
-    A run that continues from weights alone (``start_step``) is the same stage, and an init without a
-    kstereo training record (random, an official checkpoint) has no stage to count. Weights packaged from
-    a fine-tune list their stages, so a fine-tune of those extends the list.
+    ``([], None)`` where there are none to count: a run that continues from weights alone
+    (``start_step``) is the same stage, and an init without a kstereo training record (random, an
+    official checkpoint) has no stage. Weights packaged from a fine-tune list their stages, so a fine-tune
+    of those extends the list. Packaging a run again after its weights replaced its own init (the shipped
+    file it fine-tuned) reads that file's record of the stages before this run, not this run twice.
     """
     if config.init_weights is None or config.start_step:
-        return []
+        return [], None
+    path = Path(str(config.init_weights))
     try:
-        extra = read_checkpoint_header(config.init_weights).get("extra") or {}
+        extra = read_checkpoint_header(path).get("extra") or {}
     except ValueError:  # an official .pth: no kstereo header
-        return []
-    if "stages" in extra:
-        return [dict(stage) for stage in extra["stages"]]
-    if extra.get("step") is None:
-        return []
-    stage = {key: extra.get(key) for key in _STAGE_KEYS}
-    stage["steps"] = int(extra["step"])
-    return [stage]
+        return [], None
+    stages = [dict(stage) for stage in extra.get("stages", [])]
+    if stages and _same_tensors(path, final):  # the init is this run's packaged result
+        return stages[:-1], stages[-1].get("init")
+    if not stages and extra.get("step") is not None:
+        stage = {key: extra.get(key) for key in _STAGE_KEYS}
+        stages = [{**stage, "steps": int(extra["step"])}]
+    return stages, _describe_init(path) if stages else None
+
+
+def _same_tensors(a: Path, b: Path) -> bool:
+    """Whether two safetensors files hold the same tensors (names, shapes and values)."""
+    from safetensors.torch import load_file
+
+    left, right = load_file(str(a)), load_file(str(b))
+    return left.keys() == right.keys() and all(torch.equal(left[k], right[k]) for k in left)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -76,6 +76,11 @@ def test_a_fine_tune_counts_every_stage(package, smoke_run, tmp_path):
     assert extra["stages"][1]["lr"] == 1e-5
     digest = hashlib.sha256(first.read_bytes()).hexdigest()
     assert extra["stages"][1]["init"] == f"first.safetensors sha256 {digest}", "the file, not a path of the machine"
+    # packaged again after its weights replaced the file it fine-tuned: the same record, not a stage twice
+    shutil.copyfile(second, first)
+    again_header = read_checkpoint_header(package.package_run(tune, tmp_path / "again.safetensors"))["extra"]
+    assert [s["steps"] for s in again_header["stages"]] == [2, 1]
+    assert again_header["stages"][1]["init"] == f"first.safetensors sha256 {digest}"
     # a fine-tune of the fine-tune extends the list
     again = tmp_path / "again"
     assert kstereo_main([*common, "--init", str(second), "--steps", "1", "--out", str(again)]) == 0
