@@ -11,11 +11,11 @@ from kstereo.models import list_pretrained, weights_path
 #: The two compared models and the paper's "w/o HPU" ablation, trained identically.
 SHIPPED = ["raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"]
 #: EPE bound (px) on the first held-out test scene at 8 iterations: the shipped weights' measured EPE
-#: (raft_stereo_small 2.236, wavelet_raft_small 2.514, wavelet_raft_small_gru 1.526) plus about 10 %.
+#: (raft_stereo_small 1.611, wavelet_raft_small 1.482, wavelet_raft_small_gru 1.181) plus about 10 %.
 EPE_BOUND: dict[str, float | None] = {
-    "raft_stereo_small": 2.45,
-    "wavelet_raft_small": 2.75,
-    "wavelet_raft_small_gru": 1.70,
+    "raft_stereo_small": 1.78,
+    "wavelet_raft_small": 1.63,
+    "wavelet_raft_small_gru": 1.30,
 }
 
 
