@@ -382,7 +382,10 @@ def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> l
         "",
         "**Training** (the safetensors header's record)",
         "",
-        f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps, batch {extra.get('batch_size')}, "
+        f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps in {len(extra['stages'])} stages, batch "
+        f"{extra.get('batch_size')}, {extra.get('train_iters')} iterations"
+        if extra.get("stages")
+        else f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps, batch {extra.get('batch_size')}, "
         f"{extra.get('train_iters')} iterations, seed {extra.get('seed')}, commit `{str(extra.get('commit'))[:10]}`",
         *(
             _stage_lines(extra["stages"])
@@ -410,14 +413,15 @@ def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> l
     lines += [
         "",
         "*synthetic*: the held-out split of the synthetic generator; *motorcycle*: Middlebury 2014 Motorcycle,",
-        "quarter size. Regions: all valid pixels, non-occluded, and the high- and low-frequency regions (Canny",
-        "edges of the ground truth, the paper's masks).",
+        "quarter size (the evaluation pair); *aloe*: Middlebury 2006 Aloe, a third of its size (the validation",
+        "pair). Regions: all valid pixels, non-occluded, and the high- and low-frequency regions (Canny edges of",
+        "the ground truth, the paper's masks).",
         "",
         "**Limitations**",
         "",
         f"- A research-scale model: {r['parameters'] / 1e6:.1f} M parameters, {extra.get('step')} steps on a "
         "2-core CPU, synthetic scenes only",
-        "  (their disparity range is in the data line above): it has seen no real image and no large disparity,",
+        "  (their disparity range is in the data above): it has seen no real image and no large disparity,",
         "  and SGBM beats it on the Motorcycle pair ([reproduction page](../reproduction.md)).",
         "- Use it to learn, test and compare the components on one host, not for deployment; for real images",
         "  load the official checkpoints of a full-size model.",
