@@ -581,7 +581,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from benchmark.report import results_to_extend
-    from kstereo.io import atomic_write
+    from kstereo.io import atomic_write_text
 
     datasets = [d for d in DATASETS if d in args.datasets]
     if args.adapt is not None and args.adapt < 1:
@@ -629,7 +629,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     plot_results(results, args.out)
     text = json.dumps(results, indent=1, default=str)
-    atomic_write(target, lambda tmp: Path(tmp).write_text(text), make_parents=True)
+    atomic_write_text(target, text, make_parents=True)
     print(f"wrote {target}")
     return 0
 
