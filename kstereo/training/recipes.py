@@ -11,8 +11,10 @@ and steps, on its first line.
   22 iterations, 200k steps, AdamW (lr 2e-4 one-cycle, weight decay 1e-5, clip 1). Needs a GPU: its
   step does not fit in a 24 GiB CPU machine.
 - ``small``: ``wavelet_raft_small``, batch 4, 128x256 crops, 8 iterations, 1200 steps, AdamW (lr 4e-4
-  one-cycle, 5 % warm-up); on the synthetic scenes unless ``--data`` is given. The recipe of the
-  shipped small models: about 3 CPU-hours per model on a 2-core CPU machine.
+  one-cycle, 5 % warm-up); on the synthetic scenes unless ``--data`` is given. The shipped small models
+  started from it: their first 1200 steps are this recipe (about 3 CPU-hours per model on a 2-core CPU
+  machine), then 800 more of a fine-tune (``--init`` the 1200-step weights, ``--steps 800 --lr 2e-4
+  --seed 1``).
 - ``smoke``: a narrowed ``wavelet_raft`` (32 channels) for 4 steps at batch 2 on 32x64 crops with 2
   iterations: a run of seconds that exercises every part of the engine.
 
@@ -131,7 +133,8 @@ RECIPES: Mapping[str, Recipe] = MappingProxyType(
         ),
         "small": Recipe(
             "small",
-            "the shipped small models' recipe, for one CPU machine (batch 4, 128x256, 8 iterations, 1200 steps)",
+            "for one CPU machine (batch 4, 128x256, 8 iterations, 1200 steps): the shipped small models' "
+            "first 1200 steps, before their 800-step fine-tune",
             {
                 "model": "wavelet_raft_small",
                 "batch_size": 4,
