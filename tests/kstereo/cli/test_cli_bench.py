@@ -9,7 +9,9 @@ import pytest
 
 from benchmark.predictions import write_prediction
 from data_loaders import get_dataset, write_fake_layout
+from kstereo.checkpoint import read_checkpoint_header
 from kstereo.cli import main
+from kstereo.models import weights_path
 
 
 @pytest.fixture(scope="module")
@@ -26,9 +28,11 @@ def test_default_run_prints_the_motorcycle_table(capsys: pytest.CaptureFixture[s
     # EPE 1.555, bad-1 12.02, bad-2 9.85, bad-3 8.94 (the performance notes' SGBM figures)
     assert row.startswith("| sgbm | classical | 1.555 | 12.02 | 9.85 | 8.94 |")
     # and every model whose trained weights ship (the two compared and the "w/o HPU" ablation),
-    # labelled with its recipe and steps
+    # labelled with its recipe and the steps its header counts (every stage)
     for name in ("raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"):
-        assert f"| {name} | trained, small, 1200 |" in out, out
+        steps = read_checkpoint_header(weights_path(name))["extra"]["step"]
+        assert steps >= 1200, steps
+        assert f"| {name} | trained, small, {steps} |" in out, out
 
 
 def test_models_predictions_and_reports(kitti_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
