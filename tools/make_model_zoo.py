@@ -355,6 +355,20 @@ def _stage_lines(stages: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _training_lines(extra: dict[str, Any]) -> list[str]:
+    """The card's training record: the recipe line, then one line per stage, or the data and machine."""
+    recipe = f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps"
+    iters = f"batch {extra.get('batch_size')}, {extra.get('train_iters')} iterations"
+    stages = extra.get("stages")
+    if stages:
+        return [f"{recipe} in {len(stages)} stages, {iters}", *_stage_lines(stages)]
+    return [
+        f"{recipe}, {iters}, seed {extra.get('seed')}, commit `{str(extra.get('commit'))[:10]}`",
+        f"- Data: {extra.get('data')}",
+        f"- Machine: {extra.get('trained_on')}",
+    ]
+
+
 def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> list[str]:
     f = r["flops"]
     extra = header.get("extra", {})
@@ -382,16 +396,7 @@ def _card(name: str, r: dict[str, Any], header: dict[str, Any], entry: Any) -> l
         "",
         "**Training** (the safetensors header's record)",
         "",
-        f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps in {len(extra['stages'])} stages, batch "
-        f"{extra.get('batch_size')}, {extra.get('train_iters')} iterations"
-        if extra.get("stages")
-        else f"- Recipe `{extra.get('recipe')}`: {extra.get('step')} steps, batch {extra.get('batch_size')}, "
-        f"{extra.get('train_iters')} iterations, seed {extra.get('seed')}, commit `{str(extra.get('commit'))[:10]}`",
-        *(
-            _stage_lines(extra["stages"])
-            if extra.get("stages")
-            else [f"- Data: {extra.get('data')}", f"- Machine: {extra.get('trained_on')}"]
-        ),
+        *_training_lines(extra),
         "",
         "**Evaluation** (the header's record, the [reproduction page](../reproduction.md)'s runs, at "
         + (

@@ -107,6 +107,18 @@ def test_a_card_lists_each_stage_of_fine_tuned_weights():
     ]
 
 
+def test_a_card_of_single_stage_weights_names_their_data_and_machine():
+    extra = {"recipe": "small", "step": 1200, "batch_size": 4, "train_iters": 8, "seed": 0, "commit": "a" * 40}
+    assert ZOO["_training_lines"]({**extra, "data": "synthetic: A", "trained_on": "CPU one"}) == [
+        "- Recipe `small`: 1200 steps, batch 4, 8 iterations, seed 0, commit `aaaaaaaaaa`",
+        "- Data: synthetic: A",
+        "- Machine: CPU one",
+    ]
+    staged = ZOO["_training_lines"]({**extra, "step": 2000, "stages": [{"steps": 1200}, {"steps": 800}]})
+    assert staged[0] == "- Recipe `small`: 2000 steps in 2 stages, batch 4, 8 iterations"
+    assert [line.split(",")[0] for line in staged[1:]] == ["- Stage 1", "- Stage 2"]
+
+
 def test_the_page_has_a_row_per_registered_model_with_its_parameters():
     text = PAGE.read_text()
     cost = _rows(text, "## Cost")
