@@ -12,7 +12,7 @@ from kstereo.models import list_pretrained, weights_path
 SHIPPED = ["raft_stereo_small", "wavelet_raft_small", "wavelet_raft_small_gru"]
 #: EPE bound (px) on the first held-out test scene at 8 iterations: the shipped weights' measured EPE
 #: (raft_stereo_small 1.611, wavelet_raft_small 1.482, wavelet_raft_small_gru 1.181) plus about 10 %.
-EPE_BOUND: dict[str, float | None] = {
+EPE_BOUND: dict[str, float] = {
     "raft_stereo_small": 1.78,
     "wavelet_raft_small": 1.63,
     "wavelet_raft_small_gru": 1.30,
@@ -56,7 +56,5 @@ def test_pretrained_predicts_a_held_out_synthetic_scene(name):
         epe = (model(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
         noise = (random(scene.left[None], scene.right[None], iters=8).disparity[0] - scene.disparity).abs()
     learned, untrained = epe[scene.valid].mean().item(), noise[scene.valid].mean().item()
-    bound = EPE_BOUND[name]
-    assert bound is not None, f"{name}: no EPE bound yet; its measured EPE is {learned:.3f} px"
-    assert learned < bound, learned
+    assert learned < EPE_BOUND[name], learned
     assert learned < 0.5 * untrained, (learned, untrained)  # learned, not a lucky constant
